@@ -1,0 +1,191 @@
+"""Population throughput of the fitness call: env-steps/s per backend and population.
+
+    python -m benchmarks.throughput                         # defaults for this machine
+    python -m benchmarks.throughput --tasks laikago_jump --populations 64 256 1024 \\
+        --backends mjx native --out benchmarks/results/throughput_h100.json
+
+For every (task, backend, population): compile time apart from the run (AOT
+``lower().compile()``), one warm-up call, then the median of ``--repeats``
+timed calls with ``block_until_ready``. Writes JSON (machine, versions, options,
+one row per measurement) and a log-log plot of steps/s against population.
+Benchmarks assert nothing; CI runs a tiny setting so this keeps working.
+"""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import json
+import os
+import platform
+import statistics
+import sys
+import time
+from pathlib import Path
+
+import jax
+import jax.numpy as jnp
+
+import mjx_curriculum as mc
+from mjx_curriculum import _native
+
+
+def machine_info() -> dict:
+    dev = jax.devices()[0]
+    import mujoco
+
+    return {
+        "device_kind": dev.device_kind,
+        "platform": dev.platform,
+        "device_count": jax.device_count(),
+        "cpu_count": os.cpu_count(),
+        "native_threads": _native.num_threads(),
+        "python": platform.python_version(),
+        "jax": jax.__version__,
+        "mujoco": mujoco.__version__,
+    }
+
+
+def peak_memory() -> int | None:
+    try:
+        stats = jax.devices()[0].memory_stats()
+    except Exception:
+        return None
+    return None if not stats else int(stats.get("peak_bytes_in_use", 0))
+
+
+def measure(task, backend: str, population: int, repeats: int, num_points: int, height: float) -> dict:
+    fitness = mc.make_fitness(task, num_points, backend)
+    key = jax.random.PRNGKey(population)
+    knots = 0.2 * jax.random.normal(key, (population, *fitness.knot_shape))
+    env = jnp.float32(height)
+    t0 = time.perf_counter()
+    compiled = jax.jit(fitness).lower(knots, env).compile()
+    compile_s = time.perf_counter() - t0
+    jax.block_until_ready(compiled(knots, env))  # warm-up
+    times = []
+    for i in range(repeats):
+        k = knots + 0.01 * i
+        t0 = time.perf_counter()
+        jax.block_until_ready(compiled(k, env))
+        times.append(time.perf_counter() - t0)
+    seconds = statistics.median(times)
+    steps = population * task.num_steps * task.n_substeps
+    return {
+        "task": task.name,
+        "backend": fitness.backend,
+        "population": population,
+        "num_steps": task.num_steps * task.n_substeps,
+        "steps_per_s": steps / seconds,
+        "seconds_per_generation": seconds,
+        "all_seconds": times,
+        "compile_s": compile_s,
+        "peak_bytes": peak_memory(),
+        "device_kind": jax.devices()[0].device_kind
+        if fitness.backend == "mjx"
+        else f"cpu x{_native.num_threads()}",
+    }
+
+
+def plot(rows: list[dict], path: Path) -> None:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, ax = plt.subplots(figsize=(6, 4))
+    for key in sorted({(r["task"], r["backend"]) for r in rows}):
+        sel = sorted((r for r in rows if (r["task"], r["backend"]) == key), key=lambda r: r["population"])
+        ax.loglog(
+            [r["population"] for r in sel],
+            [r["steps_per_s"] for r in sel],
+            "o-",
+            label=f"{key[0]} / {key[1]}",
+        )
+    ax.set_xlabel("population")
+    ax.set_ylabel("env-steps / s")
+    ax.grid(True, which="both", alpha=0.3)
+    ax.legend(fontsize=8)
+    ax.set_title(f"fitness throughput ({rows[0]['device_kind'] if rows else ''})", fontsize=9)
+    fig.tight_layout()
+    fig.savefig(path, dpi=120)
+    plt.close(fig)
+
+
+def main(argv=None) -> int:
+    on_accel = jax.default_backend() != "cpu"
+    parser = argparse.ArgumentParser(
+        description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
+    )
+    parser.add_argument(
+        "--tasks", nargs="+", default=["laikago_jump", "half_cheetah_jump"], help="task names"
+    )
+    parser.add_argument(
+        "--populations",
+        nargs="+",
+        type=int,
+        default=[64, 256, 1024, 4096, 16384] if on_accel else [16, 64, 128, 512],
+        help="population sizes (default 64..16384 on a GPU, 16..512 on a CPU)",
+    )
+    parser.add_argument(
+        "--native-populations",
+        nargs="+",
+        type=int,
+        default=None,
+        help="populations for the native backend (default: the same list, capped at 4096)",
+    )
+    parser.add_argument("--backends", nargs="+", default=["mjx", "native"], choices=["mjx", "native"])
+    parser.add_argument("--repeats", type=int, default=3, help="timed calls per point (median reported)")
+    parser.add_argument("--num-points", type=int, default=20)
+    parser.add_argument("--height", type=float, default=0.4, help="box height during the benchmark, m")
+    parser.add_argument(
+        "--duration", type=float, default=None, help="override the episode length, s (tiny CI runs)"
+    )
+    parser.add_argument("--out", type=Path, default=Path("benchmarks/results/throughput.json"))
+    args = parser.parse_args(argv)
+    if args.repeats < 1 or any(p < 1 for p in args.populations):
+        print("error: --repeats and populations must be >= 1", file=sys.stderr)
+        return 2
+    try:
+        tasks = [mc.tasks.get(name) for name in args.tasks]
+    except ValueError as e:
+        print(f"error: {e}", file=sys.stderr)
+        return 2
+    if args.duration is not None:
+        tasks = [dataclasses.replace(t, duration=args.duration) for t in tasks]
+    rows = []
+    print(f"{'task':<18} {'backend':<7} {'pop':>6} {'steps/s':>12} {'s/gen':>9} {'compile s':>9}")
+    for task in tasks:
+        for backend in args.backends:
+            pops = args.populations
+            if backend == "native":
+                pops = args.native_populations or [p for p in args.populations if p <= 4096]
+            for pop in pops:
+                row = measure(
+                    task, backend, pop, args.repeats, args.num_points, min(args.height, task.max_box_height)
+                )
+                rows.append(row)
+                print(
+                    f"{row['task']:<18} {row['backend']:<7} {pop:>6} {row['steps_per_s']:>12.4g} "
+                    f"{row['seconds_per_generation']:>9.3f} {row['compile_s']:>9.1f}",
+                    flush=True,
+                )
+    args.out.parent.mkdir(parents=True, exist_ok=True)
+    result = {
+        "machine": machine_info(),
+        "options": {
+            "num_points": args.num_points,
+            "height": args.height,
+            "repeats": args.repeats,
+            "duration": args.duration,
+        },
+        "rows": rows,
+    }
+    args.out.write_text(json.dumps(result, indent=2))
+    plot(rows, args.out.with_suffix(".png"))
+    print(f"wrote {args.out} and {args.out.with_suffix('.png')}")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

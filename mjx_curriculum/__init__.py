@@ -1,0 +1,54 @@
+"""mjx_curriculum: curricular policy search for box jumping with MuJoCo-MJX and CMA-ES."""
+
+from mjx_curriculum import rbf, tasks
+from mjx_curriculum.curriculum import (
+    STRATEGIES,
+    CurriculumConfig,
+    CurriculumResult,
+    EnvAxis,
+    Progress,
+    StageResult,
+    default_population,
+    run_baseline,
+    run_curriculum,
+)
+from mjx_curriculum.fitness import (
+    DIVERGED_UTILITY,
+    Fitness,
+    FitnessOptions,
+    Metrics,
+    default_backend,
+    make_fitness,
+)
+from mjx_curriculum.rbf import RBFBasis, decode, interpolation_matrix, make_basis
+from mjx_curriculum.tasks import EnvParams, Task, with_box_height, with_env
+
+__version__ = "0.1.0"
+
+__all__ = [
+    "DIVERGED_UTILITY",
+    "STRATEGIES",
+    "CurriculumConfig",
+    "CurriculumResult",
+    "EnvAxis",
+    "EnvParams",
+    "Fitness",
+    "FitnessOptions",
+    "Metrics",
+    "Progress",
+    "RBFBasis",
+    "StageResult",
+    "Task",
+    "decode",
+    "default_backend",
+    "default_population",
+    "interpolation_matrix",
+    "make_basis",
+    "make_fitness",
+    "rbf",
+    "run_baseline",
+    "run_curriculum",
+    "tasks",
+    "with_box_height",
+    "with_env",
+]

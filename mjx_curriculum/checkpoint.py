@@ -1,0 +1,93 @@
+"""Orbax checkpoints of a running search, tied to the config that made them.
+
+A checkpoint is one orbax step folder holding the search carry (PRNG key,
+strategy state, best member; a pytree of arrays) and a JSON "progress" record
+(stage, generation, finished stages' results, the config fingerprint). Orbax
+writes each step to a temporary folder and renames it when complete, so a
+process killed at any moment leaves the previous checkpoint intact.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+from pathlib import Path
+from typing import Any
+
+import orbax.checkpoint as ocp
+
+__all__ = ["CheckpointMismatchError", "Checkpointer", "fingerprint"]
+
+
+class CheckpointMismatchError(ValueError):
+    """The checkpoint in a folder was written by a different config."""
+
+
+def fingerprint(config_dict: dict[str, Any]) -> str:
+    """A stable hash of a JSON-serialisable config."""
+    text = json.dumps(config_dict, sort_keys=True, default=str)
+    return hashlib.sha256(text.encode()).hexdigest()[:16]
+
+
+class Checkpointer:
+    """Saves and restores ``(carry, progress)`` under ``folder``.
+
+    Args:
+      folder: the checkpoint folder (created on first save).
+      config_fingerprint: from :func:`fingerprint`; a restore from a folder
+        written under another fingerprint raises :class:`CheckpointMismatchError`.
+      keep: how many recent checkpoints to keep.
+    """
+
+    def __init__(self, folder: str | Path, config_fingerprint: str, keep: int = 2):
+        self.folder = Path(folder).absolute()
+        self.config_fingerprint = config_fingerprint
+        options = ocp.CheckpointManagerOptions(
+            max_to_keep=keep, create=True, enable_async_checkpointing=False
+        )
+        self._manager = ocp.CheckpointManager(self.folder, options=options)
+
+    def latest_step(self) -> int | None:
+        return self._manager.latest_step()
+
+    def check_compatible(self) -> None:
+        """Raise if the folder holds a checkpoint of another config (nothing is written)."""
+        step = self.latest_step()
+        if step is None:
+            return
+        progress = self._manager.restore(
+            step, args=ocp.args.Composite(progress=ocp.args.JsonRestore())
+        ).progress
+        found = progress.get("fingerprint")
+        if found != self.config_fingerprint:
+            raise CheckpointMismatchError(
+                f"checkpoint in {self.folder} was written by a different config "
+                f"(fingerprint {found}, this config {self.config_fingerprint}); "
+                "use another output folder or the same config"
+            )
+
+    def save(self, step: int, carry: Any, progress: dict[str, Any]) -> None:
+        progress = dict(progress, fingerprint=self.config_fingerprint)
+        self._manager.save(
+            step,
+            args=ocp.args.Composite(state=ocp.args.StandardSave(carry), progress=ocp.args.JsonSave(progress)),
+            force=True,
+        )
+        self._manager.wait_until_finished()
+
+    def restore(self, template: Any) -> tuple[Any, dict[str, Any]] | None:
+        """The latest ``(carry, progress)``, or ``None`` if there is none."""
+        step = self.latest_step()
+        if step is None:
+            return None
+        self.check_compatible()
+        restored = self._manager.restore(
+            step,
+            args=ocp.args.Composite(
+                state=ocp.args.StandardRestore(template), progress=ocp.args.JsonRestore()
+            ),
+        )
+        return restored.state, restored.progress
+
+    def close(self) -> None:
+        self._manager.close()

@@ -1,0 +1,630 @@
+"""Curricular policy search (paper, section II) and the direct baseline.
+
+The curriculum is a list of M environments interpolated from the base task
+(flat ground) to the target (the tallest box). Stage 0 starts an evosax
+strategy at the zero knots (the home pose held); every later stage starts it
+with its mean at the previous stage's best member and sigma reset to
+``config.sigma`` (``keep_covariance`` carries CMA-ES's covariance over). A stage
+fails when its best member is not a success; the run then stops unless
+``continue_on_failure``.
+
+Compilation: one jitted program advances the search by ``chunk`` generations
+(a ``lax.scan`` whose body asks, evaluates the whole population in one fitness
+call, and tells). The stage's environment and the number of active
+generations are traced arguments, so the driver runs that single compiled
+program stage after stage: one compilation per curriculum, tested. The driver
+checkpoints between chunks.
+
+evosax minimises, so it is told ``-utility``.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import functools
+import math
+import time
+from collections.abc import Callable
+from pathlib import Path
+from typing import Any, NamedTuple
+
+import evosax.algorithms as ea
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from mjx_curriculum import checkpoint as ckpt_lib
+from mjx_curriculum import fitness as fitness_lib
+from mjx_curriculum import tasks as tasks_lib
+from mjx_curriculum.tasks import EnvParams, Task
+
+__all__ = [
+    "STRATEGIES",
+    "CurriculumConfig",
+    "CurriculumResult",
+    "EnvAxis",
+    "Progress",
+    "StageResult",
+    "default_population",
+    "run_baseline",
+    "run_curriculum",
+]
+
+STRATEGIES: dict[str, type] = {
+    "CMA_ES": ea.CMA_ES,
+    "Sep_CMA_ES": ea.Sep_CMA_ES,
+    "SNES": ea.SNES,
+}
+
+ENV_FIELDS = tuple(f.name for f in dataclasses.fields(EnvParams))
+
+
+def default_population(num_dims: int) -> int:
+    """CMA-ES's default population ``4 + floor(3 ln n)`` (18 for 120 parameters)."""
+    return 4 + math.floor(3 * math.log(num_dims))
+
+
+@dataclasses.dataclass(frozen=True)
+class EnvAxis:
+    """One environment field interpolated linearly from ``base`` to ``target``.
+
+    ``field`` is an :class:`~mjx_curriculum.tasks.EnvParams` field:
+    ``box_height`` (m), ``friction_scale`` or ``force_scale``.
+    """
+
+    field: str
+    base: float
+    target: float
+
+    def __post_init__(self):
+        if self.field not in ENV_FIELDS:
+            raise ValueError(f"unknown environment field {self.field!r}; valid: {', '.join(ENV_FIELDS)}")
+        for name in ("base", "target"):
+            if not math.isfinite(getattr(self, name)):
+                raise ValueError(f"EnvAxis.{name} must be finite, got {getattr(self, name)}")
+
+    def values(self, stages: int) -> np.ndarray:
+        return np.linspace(self.base, self.target, stages)
+
+
+@dataclasses.dataclass(frozen=True)
+class CurriculumConfig:
+    """Everything that defines a run (and its checkpoint fingerprint).
+
+    Attributes:
+      stages: M; default ``len(heights)`` or the task's curriculum length.
+      heights: box height per stage, m, non-decreasing; default the task's
+        curriculum (or ``linspace(0, task target, stages)`` when only
+        ``stages`` is given).
+      axes: further interpolated fields (friction, force limits), each an
+        :class:`EnvAxis`; box height is interpolated through ``heights``.
+      generations: K, generations per stage (the baseline gets M x K).
+      population: members per generation; default CMA-ES's for the dimension.
+      sigma: initial step size at every stage start, knot units (rad for the Laikago).
+      strategy: ``"CMA_ES"`` (default), ``"Sep_CMA_ES"`` or ``"SNES"``.
+      seed: PRNG seed.
+      num_points: N, knots per action dimension.
+      backend: fitness backend, ``"auto"``, ``"mjx"`` or ``"native"``.
+      continue_on_failure: go on after a stage whose best member fails.
+      keep_covariance: start each stage with the previous stage's covariance
+        (CMA-ES family only) instead of the identity.
+      checkpoint_every: generations between checkpoints (and the length of the
+        compiled chunk); default K (one chunk per stage).
+      fitness_options: a :class:`~mjx_curriculum.fitness.FitnessOptions`.
+    """
+
+    stages: int | None = None
+    heights: tuple[float, ...] | None = None
+    axes: tuple[EnvAxis, ...] = ()
+    generations: int = 100
+    population: int | None = None
+    sigma: float = 0.3
+    strategy: str = "CMA_ES"
+    seed: int = 0
+    num_points: int = 20
+    backend: str = "auto"
+    continue_on_failure: bool = False
+    keep_covariance: bool = False
+    checkpoint_every: int | None = None
+    fitness_options: fitness_lib.FitnessOptions = dataclasses.field(
+        default_factory=fitness_lib.FitnessOptions
+    )
+
+    def __post_init__(self):
+        if self.heights is not None:
+            object.__setattr__(self, "heights", tuple(float(h) for h in self.heights))
+            hs = np.asarray(self.heights)
+            if hs.size == 0:
+                raise ValueError("heights must not be empty")
+            if not np.all(np.isfinite(hs)) or np.any(hs < 0):
+                raise ValueError(f"heights must be finite and >= 0, got {self.heights}")
+            if np.any(np.diff(hs) < 0):
+                raise ValueError(f"heights must be non-decreasing, got {self.heights}")
+            if self.stages is not None and self.stages != hs.size:
+                raise ValueError(f"stages={self.stages} but {hs.size} heights were given")
+        if self.stages is not None and (not isinstance(self.stages, int) or self.stages < 1):
+            raise ValueError(f"stages must be an integer >= 1, got {self.stages!r}")
+        object.__setattr__(self, "axes", tuple(self.axes))
+        fields = [a.field for a in self.axes]
+        if "box_height" in fields:
+            raise ValueError("interpolate box height through `heights`, not an EnvAxis")
+        if len(set(fields)) != len(fields):
+            raise ValueError(f"each field may be interpolated once, got {fields}")
+        if not isinstance(self.generations, int) or self.generations < 1:
+            raise ValueError(f"generations must be an integer >= 1, got {self.generations!r}")
+        if self.population is not None and (not isinstance(self.population, int) or self.population < 2):
+            raise ValueError(f"population must be an integer >= 2, got {self.population!r}")
+        if not (math.isfinite(self.sigma) and self.sigma > 0):
+            raise ValueError(f"sigma must be > 0, got {self.sigma}")
+        if self.strategy not in STRATEGIES:
+            raise ValueError(f"unknown strategy {self.strategy!r}; valid: {', '.join(STRATEGIES)}")
+        if not isinstance(self.num_points, int) or self.num_points < 2:
+            raise ValueError(f"num_points must be an integer >= 2, got {self.num_points!r}")
+        if self.backend not in fitness_lib.BACKENDS:
+            raise ValueError(f"unknown backend {self.backend!r}; valid: {', '.join(fitness_lib.BACKENDS)}")
+        if self.checkpoint_every is not None and (
+            not isinstance(self.checkpoint_every, int) or self.checkpoint_every < 1
+        ):
+            raise ValueError(f"checkpoint_every must be an integer >= 1, got {self.checkpoint_every!r}")
+
+    # ---- resolution against a task ------------------------------------------------------------
+    def resolved_heights(self, task: Task) -> tuple[float, ...]:
+        if self.heights is not None:
+            heights = self.heights
+        elif self.stages is None or self.stages == len(task.heights):
+            heights = task.heights
+        else:
+            heights = tuple(np.linspace(0.0, task.heights[-1], self.stages).tolist())
+        if max(heights) > task.max_box_height + 1e-9:
+            raise ValueError(
+                f"heights up to {max(heights)} m exceed the task's limit {task.max_box_height} m"
+            )
+        return tuple(float(h) for h in heights)
+
+    def stage_envs(self, task: Task) -> list[EnvParams]:
+        """The M environments, base to target."""
+        heights = self.resolved_heights(task)
+        values = {"box_height": np.asarray(heights)}
+        for axis in self.axes:
+            values[axis.field] = axis.values(len(heights))
+        envs = []
+        for i in range(len(heights)):
+            env = EnvParams(**{k: float(v[i]) for k, v in values.items()})
+            task.check_env(env)
+            envs.append(env)
+        return envs
+
+    def resolved_population(self, task: Task) -> int:
+        return self.population or default_population(self.num_points * task.action_dim)
+
+    def to_dict(self) -> dict[str, Any]:
+        d = dataclasses.asdict(self)
+        d["axes"] = [dataclasses.asdict(a) for a in self.axes]
+        return d
+
+
+class Progress(NamedTuple):
+    """One generation's report to the host, for progress bars."""
+
+    run: str  # "curriculum" or "baseline"
+    stage: int
+    generation: int
+    generations: int
+    best_utility: float
+    mean_utility: float
+    best_so_far: float
+
+
+@dataclasses.dataclass
+class StageResult:
+    """One stage's outcome."""
+
+    index: int
+    env: dict[str, float]
+    generations: int
+    best_utility: float
+    success: bool
+    best_knots: np.ndarray
+    best_per_generation: np.ndarray
+    mean_per_generation: np.ndarray
+    initial_utility: float
+    final_position: list[float]
+    goal_distance: float
+    uprightness: float
+    max_height: float
+    diverged: bool
+    wall_time: float
+
+    def summary(self) -> dict[str, Any]:
+        return {
+            "index": self.index,
+            "env": self.env,
+            "generations": self.generations,
+            "best_utility": self.best_utility,
+            "initial_utility": self.initial_utility,
+            "success": self.success,
+            "final_position": self.final_position,
+            "goal_distance": self.goal_distance,
+            "uprightness": self.uprightness,
+            "max_height": self.max_height,
+            "diverged": self.diverged,
+            "wall_time_s": self.wall_time,
+        }
+
+
+@dataclasses.dataclass
+class CurriculumResult:
+    """A whole run: the stages done, where it stopped, and its timing."""
+
+    run: str
+    task: str
+    backend: str
+    population: int
+    config: dict[str, Any]
+    stages: list[StageResult]
+    planned_stages: int
+    failed_stage: int | None  # first stage whose best member failed
+    wall_time: float
+    compile_time: float
+    env_steps: int
+
+    @property
+    def solved(self) -> bool:
+        """Every planned stage ran and the last one succeeded."""
+        return len(self.stages) == self.planned_stages and self.stages[-1].success
+
+    @property
+    def best_knots(self) -> np.ndarray:
+        return self.stages[-1].best_knots
+
+    def last_solved(self) -> StageResult | None:
+        solved = [s for s in self.stages if s.success]
+        return solved[-1] if solved else None
+
+    def summary(self) -> dict[str, Any]:
+        return {
+            "run": self.run,
+            "task": self.task,
+            "backend": self.backend,
+            "population": self.population,
+            "planned_stages": self.planned_stages,
+            "completed_stages": len(self.stages),
+            "failed_stage": self.failed_stage,
+            "solved": self.solved,
+            "wall_time_s": self.wall_time,
+            "compile_time_s": self.compile_time,
+            "env_steps": self.env_steps,
+            "stages": [s.summary() for s in self.stages],
+        }
+
+    def arrays(self) -> dict[str, np.ndarray]:
+        """Arrays for ``np.savez``: per stage best knots and learning curves."""
+        out = {}
+        for s in self.stages:
+            out[f"stage{s.index}_best_knots"] = s.best_knots
+            out[f"stage{s.index}_best_per_generation"] = s.best_per_generation
+            out[f"stage{s.index}_mean_per_generation"] = s.mean_per_generation
+        return out
+
+
+# ---- the compiled search ------------------------------------------------------------------------
+class _Search:
+    """The jitted pieces of one run: stage start, a chunk of generations, best-member metrics."""
+
+    def __init__(
+        self, task: Task, config: CurriculumConfig, fitness: fitness_lib.Fitness, run: str, total: int
+    ):
+        self.task = task
+        self.config = config
+        self.fitness = fitness
+        self.run = run
+        self.total = total
+        self.population = config.resolved_population(task)
+        self.knot_shape = fitness.knot_shape
+        template = jnp.zeros(self.knot_shape[0] * self.knot_shape[1], jnp.float32)
+        self.strategy = STRATEGIES[config.strategy](population_size=self.population, solution=template)
+        self.params = self.strategy.default_params.replace(std_init=jnp.asarray(config.sigma, jnp.float32))
+        self.start = jax.jit(self._start)
+        self.advance = jax.jit(self._advance, static_argnames=("chunk",))
+        self.evaluate = jax.jit(fitness.metrics)
+
+    def _start(self, key: jax.Array, mean: jax.Array, previous: Any) -> Any:
+        state = self.strategy.init(key, mean, self.params)
+        if self.config.keep_covariance and previous is not None and hasattr(state, "C"):
+            state = state.replace(C=previous.C, B=previous.B, D=previous.D)
+        return state
+
+    def _advance(
+        self, carry: dict, env: EnvParams, stage: jax.Array, start: jax.Array, active: jax.Array, chunk: int
+    ):
+        """Run ``chunk`` generations; those with index >= ``active`` leave the carry unchanged."""
+        pop, (n, a) = self.population, self.knot_shape
+        report = functools.partial(_report, self.run, self.total)
+
+        def generation(carry, i):
+            key, k_ask, k_tell = jax.random.split(carry["key"], 3)
+            x, state = self.strategy.ask(k_ask, carry["es"], self.params)
+            utility = self.fitness(x.reshape(pop, n, a), env)
+            new_state, _ = self.strategy.tell(k_tell, x, -utility, state, self.params)
+            best = jnp.argmax(utility)
+            improved = utility[best] > carry["best_utility"]
+            new = {
+                "key": key,
+                "es": new_state,
+                "best_x": jnp.where(improved, x[best], carry["best_x"]),
+                "best_utility": jnp.where(improved, utility[best], carry["best_utility"]),
+            }
+            is_active = i < active
+            carry = jax.tree.map(lambda u, v: jnp.where(is_active, u, v), new, carry)
+            stats = (utility[best], jnp.mean(utility))
+            jax.debug.callback(report, stage, start + i, stats[0], stats[1], carry["best_utility"], is_active)
+            return carry, stats
+
+        return jax.lax.scan(generation, carry, jnp.arange(chunk))
+
+
+_PROGRESS: list[Callable[[Progress], None] | None] = [None]
+
+
+def _report(run, total, stage, generation, best, mean, best_so_far, active) -> None:
+    callback = _PROGRESS[0]
+    if callback is None or not bool(active):
+        return
+    callback(
+        Progress(
+            run=run,
+            stage=int(stage),
+            generation=int(generation) + 1,
+            generations=int(total),
+            best_utility=float(best),
+            mean_utility=float(mean),
+            best_so_far=float(best_so_far),
+        )
+    )
+
+
+class _CompileTimer:
+    """Sums XLA backend compile time while active."""
+
+    EVENT = "/jax/core/compile/backend_compile_duration"
+
+    def __init__(self):
+        self.seconds = 0.0
+
+    def _listener(self, event: str, duration: float, **_: Any) -> None:
+        if event == self.EVENT:
+            self.seconds += duration
+
+    def __enter__(self):
+        jax.monitoring.register_event_duration_secs_listener(self._listener)
+        return self
+
+    def __exit__(self, *exc):
+        try:
+            jax.monitoring.unregister_event_duration_listener(self._listener)
+        except Exception:
+            pass
+
+
+def _run(
+    task: Task,
+    config: CurriculumConfig,
+    run: str,
+    envs: list[EnvParams],
+    generations: int,
+    stop_on_failure: bool,
+    checkpoint_dir: str | Path | None,
+    progress: Callable[[Progress], None] | None,
+) -> CurriculumResult:
+    t0 = time.perf_counter()
+    fitness = fitness_lib.make_fitness(
+        task, config.num_points, config.backend, options=config.fitness_options
+    )
+    search = _Search(task, config, fitness, run, generations)
+    chunk = min(config.checkpoint_every or generations, generations)
+    config_dict = dict(config.to_dict(), run=run, task=task.name)
+    checkpointer = None
+    if checkpoint_dir is not None:
+        checkpointer = ckpt_lib.Checkpointer(Path(checkpoint_dir), ckpt_lib.fingerprint(config_dict))
+
+    dim = search.knot_shape[0] * search.knot_shape[1]
+    root = jax.random.PRNGKey(config.seed)
+
+    def fresh_carry(stage: int, mean: jax.Array, previous: Any, mean_utility: float) -> dict:
+        # The warm start itself is the stage's first candidate, so a stage never ends worse than it began.
+        key = jax.random.fold_in(root, stage)
+        key, k_init = jax.random.split(key)
+        return {
+            "key": key,
+            "es": search.start(k_init, mean, previous),
+            "best_x": jnp.asarray(mean, jnp.float32),
+            "best_utility": jnp.asarray(mean_utility, jnp.float32),
+        }
+
+    def utility_of(flat: jax.Array, env: EnvParams) -> float:
+        return float(search.evaluate(jnp.reshape(flat, (1, *search.knot_shape)), env).utility[0])
+
+    progress_state: dict[str, Any] = {
+        "stage": 0,
+        "generation": 0,
+        "stages": [],
+        "best": [],
+        "mean": [],
+        "done": False,
+        "wall_time": 0.0,
+        "compile_time": 0.0,
+        "initial_utility": None,
+    }
+    zero = jnp.zeros(dim, jnp.float32)
+    carry = fresh_carry(0, zero, None, -np.inf)
+    restored = checkpointer.restore(carry) if checkpointer is not None else None
+    if restored is not None:
+        carry, progress_state = restored
+    else:
+        progress_state["initial_utility"] = utility_of(zero, envs[0])
+        carry = fresh_carry(0, zero, None, progress_state["initial_utility"])
+    stage_results = [_stage_from_json(s) for s in progress_state["stages"]]
+
+    _PROGRESS[0] = progress
+    env_steps_per_gen = search.population * task.num_steps * task.n_substeps
+    with _CompileTimer() as timer:
+        try:
+            while not progress_state["done"]:
+                stage = progress_state["stage"]
+                env = envs[stage]
+                stage_t0 = time.perf_counter()
+                while progress_state["generation"] < generations:
+                    gen = progress_state["generation"]
+                    active = min(chunk, generations - gen)
+                    carry, (best, mean) = search.advance(
+                        carry, env, jnp.int32(stage), jnp.int32(gen), jnp.int32(active), chunk=chunk
+                    )
+                    progress_state["best"] += np.asarray(best)[:active].tolist()
+                    progress_state["mean"] += np.asarray(mean)[:active].tolist()
+                    progress_state["generation"] = gen + active
+                    if checkpointer is not None and progress_state["generation"] < generations:
+                        _save(checkpointer, carry, progress_state, timer, t0)
+                best_knots = np.asarray(carry["best_x"]).reshape(search.knot_shape)
+                m = search.evaluate(jnp.asarray(best_knots)[None], env)
+                result = StageResult(
+                    index=stage,
+                    env={k: float(getattr(env, k)) for k in ENV_FIELDS},
+                    generations=generations,
+                    best_utility=float(m.utility[0]),
+                    success=bool(m.success[0]),
+                    best_knots=best_knots,
+                    best_per_generation=np.asarray(progress_state["best"], np.float32),
+                    mean_per_generation=np.asarray(progress_state["mean"], np.float32),
+                    initial_utility=float(progress_state["initial_utility"]),
+                    final_position=np.asarray(m.final_position[0]).tolist(),
+                    goal_distance=float(m.goal_distance[0]),
+                    uprightness=float(m.uprightness[0]),
+                    max_height=float(m.max_height[0]),
+                    diverged=bool(m.diverged[0]),
+                    wall_time=time.perf_counter() - stage_t0,
+                )
+                stage_results.append(result)
+                progress_state["stages"].append(_stage_to_json(result))
+                if stage == len(envs) - 1 or (stop_on_failure and not result.success):
+                    progress_state["done"] = True
+                else:
+                    next_stage = stage + 1
+                    warm = jnp.asarray(best_knots.reshape(-1))
+                    # Utility of the warm start in the new environment: the paper's "drop".
+                    progress_state["initial_utility"] = utility_of(warm, envs[next_stage])
+                    carry = fresh_carry(next_stage, warm, carry["es"], progress_state["initial_utility"])
+                    progress_state.update(stage=next_stage, generation=0, best=[], mean=[])
+                if checkpointer is not None:
+                    _save(checkpointer, carry, progress_state, timer, t0)
+        finally:
+            _PROGRESS[0] = None
+            if checkpointer is not None:
+                checkpointer.close()
+    failed = next((s.index for s in stage_results if not s.success), None)
+    return CurriculumResult(
+        run=run,
+        task=task.name,
+        backend=fitness.backend,
+        population=search.population,
+        config=config_dict,
+        stages=stage_results,
+        planned_stages=len(envs),
+        failed_stage=failed,
+        wall_time=progress_state["wall_time"] + time.perf_counter() - t0,
+        compile_time=progress_state["compile_time"] + timer.seconds,
+        env_steps=int(sum(s.generations for s in stage_results) * env_steps_per_gen),
+    )
+
+
+def _save(checkpointer, carry, progress_state, timer, t0) -> None:
+    state = dict(progress_state)
+    state["wall_time"] = progress_state["wall_time"] + time.perf_counter() - t0
+    state["compile_time"] = progress_state["compile_time"] + timer.seconds
+    checkpointer.save(_step_of(progress_state), carry, state)
+
+
+def _step_of(progress_state) -> int:
+    return (
+        int(progress_state["stage"]) * 1_000_000
+        + int(progress_state["generation"])
+        + len(progress_state["stages"])
+    )
+
+
+def _stage_to_json(s: StageResult) -> dict[str, Any]:
+    d = s.summary()
+    d["best_knots"] = s.best_knots.tolist()
+    d["best_per_generation"] = s.best_per_generation.tolist()
+    d["mean_per_generation"] = s.mean_per_generation.tolist()
+    return d
+
+
+def _stage_from_json(d: dict[str, Any]) -> StageResult:
+    return StageResult(
+        index=d["index"],
+        env=d["env"],
+        generations=d["generations"],
+        best_utility=d["best_utility"],
+        success=d["success"],
+        best_knots=np.asarray(d["best_knots"], np.float32),
+        best_per_generation=np.asarray(d["best_per_generation"], np.float32),
+        mean_per_generation=np.asarray(d["mean_per_generation"], np.float32),
+        initial_utility=d["initial_utility"],
+        final_position=d["final_position"],
+        goal_distance=d["goal_distance"],
+        uprightness=d["uprightness"],
+        max_height=d["max_height"],
+        diverged=d["diverged"],
+        wall_time=d["wall_time_s"],
+    )
+
+
+def run_curriculum(
+    task: Task | str,
+    config: CurriculumConfig | None = None,
+    *,
+    checkpoint_dir: str | Path | None = None,
+    progress: Callable[[Progress], None] | None = None,
+) -> CurriculumResult:
+    """Solve the curriculum stage by stage (see the module docstring).
+
+    Args:
+      task: a :class:`~mjx_curriculum.tasks.Task` or its name.
+      config: a :class:`CurriculumConfig` (default: its defaults).
+      checkpoint_dir: if given, checkpoints go there and a run started again
+        with the same config resumes from the latest one.
+      progress: called on the host once per generation with a :class:`Progress`.
+    """
+    task = tasks_lib.get(task) if isinstance(task, str) else task
+    config = config or CurriculumConfig()
+    envs = config.stage_envs(task)
+    return _run(
+        task,
+        config,
+        "curriculum",
+        envs,
+        config.generations,
+        not config.continue_on_failure,
+        checkpoint_dir,
+        progress,
+    )
+
+
+def run_baseline(
+    task: Task | str,
+    config: CurriculumConfig | None = None,
+    *,
+    checkpoint_dir: str | Path | None = None,
+    progress: Callable[[Progress], None] | None = None,
+) -> CurriculumResult:
+    """Direct search on the target environment with the curriculum's whole budget.
+
+    One stage of ``M x K`` generations, same population, strategy, sigma and
+    seed, starting from the zero knots: the paper's comparison.
+    """
+    task = tasks_lib.get(task) if isinstance(task, str) else task
+    config = config or CurriculumConfig()
+    envs = config.stage_envs(task)
+    return _run(
+        task, config, "baseline", [envs[-1]], config.generations * len(envs), False, checkpoint_dir, progress
+    )

@@ -1,0 +1,375 @@
+"""The two jumping tasks: scenes, goals, success tests and action maps.
+
+A :class:`Task` is a frozen description of one robot's box-jump problem. It
+knows nothing about search. Environment parameters that a curriculum may
+interpolate (box height, friction scale, actuator force scale) live in
+:class:`EnvParams`, a pytree of scalars, and are applied to an ``mjx.Model`` by
+:func:`with_env`; they are data, so changing them never recompiles.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import functools
+from pathlib import Path
+from typing import Literal
+
+import jax
+import jax.numpy as jnp
+import mujoco
+import numpy as np
+from flax import struct
+from mujoco import mjx
+
+from mjx_curriculum import constants as C
+
+__all__ = [
+    "EnvParams",
+    "Task",
+    "get",
+    "names",
+    "with_box_height",
+    "with_env",
+    "with_solver",
+]
+
+
+@struct.dataclass
+class EnvParams:
+    """Interpolable environment parameters (all scalars, all traceable).
+
+    Attributes:
+      box_height: obstacle height, m; 0 is flat ground.
+      friction_scale: multiplies the floor's and obstacle's sliding friction.
+      force_scale: multiplies every actuator's force limit.
+    """
+
+    box_height: jax.Array | float = 0.0
+    friction_scale: jax.Array | float = 1.0
+    force_scale: jax.Array | float = 1.0
+
+    @classmethod
+    def of(cls, env: EnvParams | float | jax.Array) -> EnvParams:
+        """``env`` itself, or an ``EnvParams`` with that box height."""
+        if isinstance(env, EnvParams):
+            return env
+        return cls(box_height=env)
+
+
+@dataclasses.dataclass(frozen=True, eq=False)
+class Task:
+    """One robot's box-jump task.
+
+    Attributes:
+      name: registry name.
+      scene: path of the scene MJCF.
+      body: ``"free"`` (floating base, quaternion) or ``"planar"`` (x, z, pitch).
+      duration: T, episode length, s.
+      control_dt: s between control updates (a multiple of the timestep).
+      goal_position: torso goal, m: ``(x, y, z)`` for a free body, ``(x, z)`` planar.
+      success_radius: torso within this distance of the goal at the end, m.
+      upright_angle: largest tilt of the torso from upright at the end, rad.
+      clearance: the torso must end at least this far past the box's far face, m.
+      heights: default curriculum of box heights, m (the last is the target).
+      max_box_height: largest height the scene supports, m.
+      action_dim: length of the search's action vector.
+      action_scale: a unit of action is this many ctrl units (rad for servos).
+      mirror: ``(nu, action_dim)`` map from action to ctrl offsets.
+      joint_names: actuated joints, in qpos order.
+      solver: ``(iterations, ls_iterations)`` overriding the scene's solver options.
+    """
+
+    name: str
+    scene: Path
+    body: Literal["free", "planar"]
+    duration: float
+    control_dt: float
+    goal_position: tuple[float, ...]
+    success_radius: float
+    upright_angle: float
+    clearance: float
+    heights: tuple[float, ...]
+    max_box_height: float
+    action_dim: int
+    action_scale: float
+    mirror: np.ndarray
+    joint_names: tuple[str, ...]
+    solver: tuple[int | None, int | None] = (None, None)  # (iterations, ls_iterations) overrides
+
+    # ---- compiled models -------------------------------------------------------------
+    @property
+    def mj_model(self) -> mujoco.MjModel:
+        """The compiled C model (shared; copy it before editing)."""
+        return _load_model(str(self.scene), self.solver)
+
+    @property
+    def mjx_model(self) -> mjx.Model:
+        """The model on the default JAX device."""
+        return _put_model(str(self.scene), self.solver)
+
+    @functools.cached_property
+    def _ids(self) -> dict:
+        m = self.mj_model
+        key = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_KEY, C.HOME_KEY)
+        box = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_GEOM, C.OBSTACLE_GEOM)
+        floor = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_GEOM, C.FLOOR_GEOM)
+        return {
+            "key": key,
+            "box": box,
+            "floor": floor,
+            "box_pos": np.array(m.geom_pos[box]),
+            "box_size": np.array(m.geom_size[box]),
+            "friction": np.array(m.geom_friction[[floor, box], 0]),
+            "forcerange": np.array(m.actuator_forcerange),
+        }
+
+    # ---- geometry ---------------------------------------------------------------------
+    @property
+    def n_substeps(self) -> int:
+        """Physics steps per control step."""
+        return round(self.control_dt / self.mj_model.opt.timestep)
+
+    @property
+    def num_steps(self) -> int:
+        """Control steps in one episode."""
+        return round(self.duration / self.control_dt)
+
+    @property
+    def box_far_x(self) -> float:
+        """x of the obstacle's far face, m."""
+        return float(self._ids["box_pos"][0] + self._ids["box_size"][0])
+
+    @property
+    def box_near_x(self) -> float:
+        """x of the obstacle's near face, m."""
+        return float(self._ids["box_pos"][0] - self._ids["box_size"][0])
+
+    @property
+    def home_qpos(self) -> np.ndarray:
+        return np.array(self.mj_model.key_qpos[self._ids["key"]])
+
+    @property
+    def home_ctrl(self) -> np.ndarray:
+        return np.array(self.mj_model.key_ctrl[self._ids["key"]])
+
+    @property
+    def home_joints(self) -> np.ndarray:
+        return self.home_qpos[self._joint_slice]
+
+    @property
+    def _joint_slice(self) -> slice:
+        return slice(7, None) if self.body == "free" else slice(3, None)
+
+    @property
+    def state_dim(self) -> int:
+        """Length of the paper's state x_t (19 for the Laikago)."""
+        return self.mj_model.nq
+
+    # ---- state views (pure jnp; qpos of shape (..., nq)) -------------------------------
+    def torso_position(self, qpos: jax.Array) -> jax.Array:
+        """World torso position: ``(..., 3)`` free, ``(..., 2)`` = (x, z) planar; m."""
+        if self.body == "free":
+            return qpos[..., 0:3]
+        z0 = float(self.mj_model.body(C.CHEETAH_TORSO).pos[2])
+        return jnp.stack([qpos[..., 0], qpos[..., 1] + z0], axis=-1)
+
+    def orientation(self, qpos: jax.Array) -> jax.Array:
+        """Unit quaternion ``(..., 4)`` free; ``(cos, sin)`` of pitch ``(..., 2)`` planar."""
+        if self.body == "free":
+            return qpos[..., 3:7]
+        return jnp.stack([jnp.cos(qpos[..., 2]), jnp.sin(qpos[..., 2])], axis=-1)
+
+    @property
+    def goal_orientation(self) -> np.ndarray:
+        return np.array([1.0, 0.0, 0.0, 0.0]) if self.body == "free" else np.array([1.0, 0.0])
+
+    def joints(self, qpos: jax.Array) -> jax.Array:
+        """Actuated joint angles ``(..., n_joints)``, rad."""
+        return qpos[..., self._joint_slice]
+
+    def uprightness(self, qpos: jax.Array) -> jax.Array:
+        """Cosine of the torso's tilt from upright: 1 upright, -1 upside down."""
+        if self.body == "free":
+            q = qpos[..., 3:7] / jnp.linalg.norm(qpos[..., 3:7], axis=-1, keepdims=True)
+            _w, x, y, _ = q[..., 0], q[..., 1], q[..., 2], q[..., 3]
+            return 1.0 - 2.0 * (x * x + y * y)  # world z of the body z axis
+        return jnp.cos(qpos[..., 2])
+
+    def is_success(self, qpos: jax.Array) -> jax.Array:
+        """The task's test on the final ``qpos``: near the goal, upright, past the box."""
+        pos = self.torso_position(qpos)
+        near = jnp.linalg.norm(pos - jnp.asarray(self.goal_position), axis=-1) <= self.success_radius
+        upright = self.uprightness(qpos) >= np.cos(self.upright_angle)
+        past = pos[..., 0] >= self.box_far_x + self.clearance
+        return near & upright & past
+
+    # ---- actions -------------------------------------------------------------------------
+    def action_to_ctrl(self, actions: jax.Array) -> jax.Array:
+        """Map actions ``(..., action_dim)`` to ``ctrl`` ``(..., nu)``.
+
+        ``ctrl = clip(home_ctrl + action_scale * mirror @ action, ctrlrange)``.
+        """
+        m = self.mj_model
+        offsets = jnp.einsum("ua,...a->...u", jnp.asarray(self.mirror, actions.dtype), actions)
+        ctrl = jnp.asarray(self.home_ctrl, actions.dtype) + self.action_scale * offsets
+        lo = jnp.asarray(m.actuator_ctrlrange[:, 0], actions.dtype)
+        hi = jnp.asarray(m.actuator_ctrlrange[:, 1], actions.dtype)
+        return jnp.clip(ctrl, lo, hi)
+
+    def check_env(self, env: EnvParams) -> None:
+        """Raise ``ValueError`` for concrete out-of-range values (traced ones pass)."""
+        for field, lo, hi in (
+            ("box_height", 0.0, self.max_box_height),
+            ("friction_scale", 0.0, None),
+            ("force_scale", 0.0, None),
+        ):
+            value = getattr(env, field)
+            if isinstance(value, jax.core.Tracer):
+                continue
+            arr = np.asarray(value, dtype=np.float64)
+            if not np.all(np.isfinite(arr)):
+                raise ValueError(f"{field} must be finite, got {value}")
+            if np.any(arr < lo) or (field != "box_height" and np.any(arr <= lo)):
+                raise ValueError(f"{field} must be {'>= 0' if field == 'box_height' else '> 0'}, got {value}")
+            if hi is not None and np.any(arr > hi + 1e-9):
+                raise ValueError(f"{field} must be <= {hi} for task {self.name!r}, got {value}")
+
+
+def with_box_height(model: mjx.Model, height: jax.Array | float, task: Task | None = None) -> mjx.Model:
+    """The model with the obstacle's top at ``height`` (m) and its bottom on the floor.
+
+    Jittable; ``height`` may be traced. Shapes never change, so a jitted rollout
+    never recompiles for a new height. Heights below ``MIN_BOX_THICKNESS`` keep a
+    slab of that thickness sunk into the floor, its top at ``height`` (0 is flat).
+    Traced heights are clipped to ``[0, max_box_height]``.
+    """
+    box = mjx.name2id(model, mujoco.mjtObj.mjOBJ_GEOM, C.OBSTACLE_GEOM)
+    limit = task.max_box_height if task is not None else float(model.geom_size[box, 2] * 2)
+    h = jnp.clip(jnp.asarray(height, dtype=model.geom_size.dtype), 0.0, limit)
+    half = jnp.maximum(h, C.MIN_BOX_THICKNESS) / 2
+    size = model.geom_size[box].at[2].set(half)
+    pos = model.geom_pos[box].at[2].set(h - half)
+    aabb = model.geom_aabb[box].at[3:].set(size).at[:3].set(0.0)
+    return model.replace(
+        geom_size=model.geom_size.at[box].set(size),
+        geom_pos=model.geom_pos.at[box].set(pos),
+        geom_rbound=model.geom_rbound.at[box].set(jnp.linalg.norm(size)),
+        geom_aabb=model.geom_aabb.at[box].set(aabb),
+    )
+
+
+def with_env(model: mjx.Model, env: EnvParams | float, task: Task) -> mjx.Model:
+    """The model with every field of ``env`` applied (absolute, from the task's base values)."""
+    env = EnvParams.of(env)
+    ids = task._ids
+    model = with_box_height(model, env.box_height, task)
+    dtype = model.geom_friction.dtype
+    friction = jnp.asarray(ids["friction"], dtype) * jnp.asarray(env.friction_scale, dtype)
+    geom_friction = model.geom_friction.at[jnp.array([ids["floor"], ids["box"]]), 0].set(friction)
+    forcerange = jnp.asarray(ids["forcerange"], dtype) * jnp.asarray(env.force_scale, dtype)
+    return model.replace(geom_friction=geom_friction, actuator_forcerange=forcerange)
+
+
+def apply_env_host(model: mujoco.MjModel, env: EnvParams, task: Task) -> None:
+    """:func:`with_env` for a C ``MjModel``, in place (for the native backend)."""
+    ids = task._ids
+    h = float(np.clip(env.box_height, 0.0, task.max_box_height))
+    half = max(h, C.MIN_BOX_THICKNESS) / 2
+    model.geom_size[ids["box"], 2] = half
+    model.geom_pos[ids["box"], 2] = h - half
+    model.geom_rbound[ids["box"]] = np.linalg.norm(model.geom_size[ids["box"]])
+    model.geom_aabb[ids["box"], 3:] = model.geom_size[ids["box"]]
+    model.geom_friction[[ids["floor"], ids["box"]], 0] = ids["friction"] * float(env.friction_scale)
+    model.actuator_forcerange[:] = ids["forcerange"] * float(env.force_scale)
+
+
+def with_solver(task: Task, iterations: int | None = None, ls_iterations: int | None = None) -> Task:
+    """A copy of ``task`` whose models use other constraint-solver iteration counts."""
+    return dataclasses.replace(task, solver=(iterations, ls_iterations))
+
+
+@functools.cache
+def _load_model(path: str, solver: tuple[int | None, int | None] = (None, None)) -> mujoco.MjModel:
+    model = mujoco.MjModel.from_xml_path(path)
+    if solver[0] is not None:
+        model.opt.iterations = solver[0]
+    if solver[1] is not None:
+        model.opt.ls_iterations = solver[1]
+    return model
+
+
+@functools.cache
+def _put_model(path: str, solver: tuple[int | None, int | None] = (None, None)) -> mjx.Model:
+    # Concrete arrays even when first asked for inside a trace: the cache must never hold tracers.
+    with jax.ensure_compile_time_eval():
+        return mjx.put_model(_load_model(path, solver))
+
+
+def _laikago_mirror() -> np.ndarray:
+    # Action: (front hip, thigh, calf, rear hip, thigh, calf). Left legs take it as is;
+    # right legs mirror it, which flips the sign of the hip (ab/adduction) only.
+    mirror = np.zeros((12, 6))
+    for leg_index, leg in enumerate(C.LAIKAGO_LEGS):
+        front = leg[0] == "F"
+        right = leg[1] == "R"
+        for part in range(3):
+            sign = -1.0 if (right and part == 0) else 1.0
+            mirror[3 * leg_index + part, (0 if front else 3) + part] = sign
+    return mirror
+
+
+def _build_registry() -> dict[str, Task]:
+    models = C.models_dir()
+    laikago = Task(
+        name="laikago_jump",
+        scene=models / "laikago" / "scene.xml",
+        body="free",
+        duration=4.0,
+        control_dt=0.002,
+        goal_position=(1.45, 0.0, 0.48),
+        success_radius=0.25,
+        upright_angle=np.deg2rad(30.0),
+        clearance=0.30,
+        heights=tuple(np.round(np.linspace(0.0, 0.40, 9), 4).tolist()),
+        max_box_height=0.60,
+        action_dim=6,
+        action_scale=1.0,
+        mirror=_laikago_mirror(),
+        joint_names=C.LAIKAGO_JOINTS,
+    )
+    cheetah = Task(
+        name="half_cheetah_jump",
+        scene=models / "half_cheetah" / "scene.xml",
+        body="planar",
+        duration=3.0,
+        control_dt=0.005,
+        goal_position=(2.6, 0.571),
+        success_radius=0.30,
+        upright_angle=np.deg2rad(30.0),
+        clearance=0.50,
+        heights=tuple(np.round(np.linspace(0.0, 0.60, 13), 4).tolist()),
+        max_box_height=0.80,
+        action_dim=6,
+        action_scale=1.0,
+        mirror=np.eye(6),
+        joint_names=C.CHEETAH_JOINTS,
+    )
+    return {t.name: t for t in (laikago, cheetah)}
+
+
+@functools.cache
+def _registry() -> dict[str, Task]:
+    return _build_registry()
+
+
+def names() -> tuple[str, ...]:
+    """Registered task names."""
+    return tuple(_registry())
+
+
+def get(name: str) -> Task:
+    """The task called ``name``; raises ``ValueError`` listing the valid names."""
+    registry = _registry()
+    if name not in registry:
+        raise ValueError(f"unknown task {name!r}; valid tasks: {', '.join(registry)}")
+    return registry[name]

@@ -1,0 +1,78 @@
+"""Shared fixtures: short-horizon tasks and fitness functions compiled once per session."""
+
+from __future__ import annotations
+
+import contextlib
+import dataclasses
+import functools
+import os
+
+os.environ.setdefault("MUJOCO_GL", "egl")
+
+import jax
+import pytest
+
+import mjx_curriculum as mc
+
+# Short horizons keep the suite CPU-sized; physics and interfaces are the same as the full tasks.
+SHORT = 0.4  # s: 200 Laikago steps, 80 cheetah steps
+
+
+@pytest.fixture(scope="session")
+def laikago():
+    return mc.tasks.get("laikago_jump")
+
+
+@pytest.fixture(scope="session")
+def cheetah():
+    return mc.tasks.get("half_cheetah_jump")
+
+
+@pytest.fixture(scope="session")
+def short_laikago(laikago):
+    return dataclasses.replace(laikago, duration=SHORT)
+
+
+@pytest.fixture(scope="session")
+def short_cheetah(cheetah):
+    return dataclasses.replace(cheetah, duration=SHORT)
+
+
+@pytest.fixture(scope="session")
+def mjx_fitness(short_laikago):
+    """MJX fitness on the short Laikago task and one shared jitted metrics function (with trajectory)."""
+    fitness = mc.make_fitness(short_laikago, 20, "mjx")
+    return fitness, jax.jit(functools.partial(fitness.metrics, trajectory=True))
+
+
+@pytest.fixture(scope="session")
+def native_fitness(short_laikago):
+    fitness = mc.make_fitness(short_laikago, 20, "native")
+    return fitness, jax.jit(functools.partial(fitness.metrics, trajectory=True))
+
+
+class CompileCounter:
+    """Counts XLA backend compilations while active."""
+
+    EVENT = "/jax/core/compile/backend_compile_duration"
+
+    def __init__(self):
+        self.count = 0
+
+    def __call__(self, event, duration, **kwargs):
+        if event == self.EVENT:
+            self.count += 1
+
+
+@pytest.fixture
+def count_compiles():
+    @contextlib.contextmanager
+    def counting():
+        counter = CompileCounter()
+        jax.monitoring.register_event_duration_secs_listener(counter)
+        try:
+            yield counter
+        finally:
+            jax.monitoring.unregister_event_duration_listener(counter)
+
+    return counting

@@ -1,0 +1,154 @@
+import jax
+import jax.numpy as jnp
+import mujoco
+import numpy as np
+import pytest
+from mujoco import mjx
+
+import mjx_curriculum as mc
+from mjx_curriculum import constants as C
+from mjx_curriculum import tasks as tasks_lib
+
+
+def test_registry_and_unknown_name():
+    assert set(mc.tasks.names()) == {"laikago_jump", "half_cheetah_jump"}
+    with pytest.raises(ValueError, match="laikago_jump"):
+        mc.tasks.get("hopper")
+
+
+def test_models_compile_with_paper_sizes(laikago, cheetah):
+    m = laikago.mj_model
+    assert (m.nq, m.nv, m.nu) == (19, 18, 12)  # the paper's 19-number state
+    assert m.opt.timestep == pytest.approx(0.002)  # 500 Hz
+    assert laikago.num_steps == 2000 and laikago.n_substeps == 1
+    assert mujoco.mj_getTotalmass(m) == pytest.approx(13.7 + 4 * (1.10 + 1.53 + 0.24), abs=1e-6)
+    c = cheetah.mj_model
+    assert (c.nq, c.nu) == (9, 6)
+    np.testing.assert_allclose(c.actuator_gear[:, 0], [120, 90, 60, 120, 60, 30])
+    for task in (laikago, cheetah):
+        mx = mjx.put_model(task.mj_model)
+        assert mx.nq == task.mj_model.nq
+
+
+def test_joint_ranges_are_radians(laikago):
+    m = laikago.mj_model
+    hip = m.joint("FR_hip").range
+    np.testing.assert_allclose(hip, np.deg2rad([-50, 60]), atol=1e-5)
+    np.testing.assert_allclose(m.joint("FR_calf").range, np.deg2rad([-159, -35]), atol=1e-5)
+    np.testing.assert_allclose(m.actuator("FR_thigh").forcerange, [-55, 55])
+
+
+def test_inertias_are_physical(laikago):
+    m = laikago.mj_model
+    for b in range(1, m.nbody):
+        i = m.body_inertia[b]
+        assert np.all(i > 0), m.body(b).name
+        assert i[0] + i[1] >= i[2] - 1e-9 and i[1] + i[2] >= i[0] - 1e-9  # triangle inequality
+
+
+def test_laikago_holds_home_for_two_seconds(laikago):
+    m = laikago.mj_model
+    d = mujoco.MjData(m)
+    mujoco.mj_resetDataKeyframe(m, d, m.key(C.HOME_KEY).id)
+    z0 = d.qpos[2]
+    for _ in range(1000):
+        mujoco.mj_step(m, d)
+    assert abs(d.qpos[2] - z0) < 0.05
+    assert laikago.uprightness(jnp.asarray(d.qpos)) > 0.99
+
+
+@pytest.mark.parametrize("h", [0.0, 0.2, 0.4])
+def test_box_geometry(laikago, h):
+    model = tasks_lib.with_box_height(laikago.mjx_model, h, laikago)
+    box = laikago.mj_model.geom(C.OBSTACLE_GEOM).id
+    size, pos = np.asarray(model.geom_size[box]), np.asarray(model.geom_pos[box])
+    top, bottom = pos[2] + size[2], pos[2] - size[2]
+    assert top == pytest.approx(h, abs=1e-6)
+    if h >= C.MIN_BOX_THICKNESS:
+        assert bottom == pytest.approx(0.0, abs=1e-6)
+    assert size[1] * 2 >= 3.0  # spans the width the robot could walk around
+    assert laikago.box_near_x < laikago.goal_position[0] and laikago.box_far_x < laikago.goal_position[0]
+    # The C model edited by the native backend gets the same geometry.
+    host = mujoco.MjModel.from_xml_path(str(laikago.scene))
+    tasks_lib.apply_env_host(host, tasks_lib.EnvParams(box_height=h), laikago)
+    np.testing.assert_allclose(host.geom_size[box], size, atol=1e-6)
+    np.testing.assert_allclose(host.geom_pos[box], pos, atol=1e-6)
+
+
+def test_box_height_is_traceable(laikago):
+    f = jax.jit(lambda h: tasks_lib.with_box_height(laikago.mjx_model, h, laikago).geom_size)
+    box = laikago.mj_model.geom(C.OBSTACLE_GEOM).id
+    assert float(f(0.3)[box, 2]) == pytest.approx(0.15)
+    assert float(f(0.1)[box, 2]) == pytest.approx(0.05)
+
+
+def test_env_params_apply_friction_and_force(laikago):
+    env = tasks_lib.EnvParams(box_height=0.1, friction_scale=0.5, force_scale=2.0)
+    model = tasks_lib.with_env(laikago.mjx_model, env, laikago)
+    floor = laikago.mj_model.geom(C.FLOOR_GEOM).id
+    assert float(model.geom_friction[floor, 0]) == pytest.approx(0.5)
+    np.testing.assert_allclose(model.actuator_forcerange[1], [-110, 110])
+
+
+def test_robot_cannot_pass_through_tall_box(laikago):
+    """Thrown at the 0.4 m box at 4 m/s, no collision geom ever ends up inside it."""
+    m = mujoco.MjModel.from_xml_path(str(laikago.scene))
+    tasks_lib.apply_env_host(m, tasks_lib.EnvParams(box_height=0.4), laikago)
+    d = mujoco.MjData(m)
+    mujoco.mj_resetDataKeyframe(m, d, m.key(C.HOME_KEY).id)
+    d.qvel[0] = 4.0
+    colliders = [g for g in range(m.ngeom) if m.geom_contype[g] and m.geom_bodyid[g] > 0]
+    near, far, tol = laikago.box_near_x, laikago.box_far_x, 0.02
+    max_x = -np.inf
+    for _ in range(750):
+        mujoco.mj_step(m, d)
+        for g in colliders:
+            x, _, z = d.geom_xpos[g]
+            r = m.geom_rbound[g] if m.geom_type[g] == mujoco.mjtGeom.mjGEOM_SPHERE else 0.0
+            inside = (near + tol < x - r) and (x + r < far - tol) and (z + r < 0.4 - tol)
+            assert not inside, f"{m.geom(g).name} inside the box at x={x:.3f}, z={z:.3f}"
+        max_x = max(max_x, d.qpos[0])
+    assert near - 0.45 < max_x < far  # it reached the box and did not get through or over
+
+
+def test_action_map_mirrors_left_right(laikago):
+    a = jnp.array([0.1, 0.2, -0.3, 0.05, -0.1, 0.2])
+    ctrl = np.asarray(laikago.action_to_ctrl(a))
+    home = laikago.home_ctrl
+    off = ctrl - home
+    names = C.LAIKAGO_JOINTS
+    fr, fl = names.index("FR_hip"), names.index("FL_hip")
+    assert off[fl] == pytest.approx(0.1, abs=1e-6) and off[fr] == pytest.approx(-0.1, abs=1e-6)
+    assert off[names.index("FR_thigh")] == pytest.approx(off[names.index("FL_thigh")])
+    assert off[names.index("RL_calf")] == pytest.approx(0.2, abs=1e-6)
+    big = np.asarray(laikago.action_to_ctrl(jnp.full(6, 100.0)))
+    np.testing.assert_allclose(
+        big,
+        laikago.mj_model.actuator_ctrlrange[:, 1] * (big > 0) + np.minimum(big, 0) * (big <= 0),
+        atol=1e-5,
+    )
+
+
+def test_success_test(laikago):
+    q = jnp.asarray(laikago.home_qpos)
+    assert not bool(laikago.is_success(q))  # at the start
+    goal = q.at[0].set(laikago.goal_position[0])
+    assert bool(laikago.is_success(goal))
+    upside_down = goal.at[3:7].set(jnp.array([0.0, 1.0, 0.0, 0.0]))
+    assert not bool(laikago.is_success(upside_down))
+    on_box = q.at[0].set(laikago.box_far_x - 0.1)
+    assert not bool(laikago.is_success(on_box))
+
+
+def test_check_env_rejects_bad_values(laikago):
+    with pytest.raises(ValueError, match="box_height"):
+        laikago.check_env(tasks_lib.EnvParams(box_height=-0.1))
+    with pytest.raises(ValueError, match="box_height"):
+        laikago.check_env(tasks_lib.EnvParams(box_height=5.0))
+    with pytest.raises(ValueError, match="friction_scale"):
+        laikago.check_env(tasks_lib.EnvParams(friction_scale=0.0))
+
+
+def test_cheetah_final_box_at_least_torso_height(cheetah):
+    assert cheetah.heights[-1] >= cheetah.goal_position[1]
+    assert np.allclose(np.diff(cheetah.heights), 0.05)
