@@ -1,6 +1,6 @@
 """mjx_curriculum: curricular policy search for box jumping with MuJoCo-MJX and CMA-ES."""
 
-from mjx_curriculum import rbf, tasks
+from mjx_curriculum import checkpoint, rbf, tasks
 from mjx_curriculum.curriculum import (
     STRATEGIES,
     CurriculumConfig,

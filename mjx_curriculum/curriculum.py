@@ -225,6 +225,7 @@ class StageResult:
     best_utility: float
     success: bool
     best_knots: np.ndarray
+    initial_knots: np.ndarray
     best_per_generation: np.ndarray
     mean_per_generation: np.ndarray
     initial_utility: float
@@ -302,6 +303,7 @@ class CurriculumResult:
         out = {}
         for s in self.stages:
             out[f"stage{s.index}_best_knots"] = s.best_knots
+            out[f"stage{s.index}_initial_knots"] = s.initial_knots
             out[f"stage{s.index}_best_per_generation"] = s.best_per_generation
             out[f"stage{s.index}_mean_per_generation"] = s.mean_per_generation
         return out
@@ -328,11 +330,25 @@ class _Search:
         self.advance = jax.jit(self._advance, static_argnames=("chunk",))
         self.evaluate = jax.jit(fitness.metrics)
 
-    def _start(self, key: jax.Array, mean: jax.Array, previous: Any) -> Any:
+    def _start(self, key: jax.Array, mean: jax.Array, covariance: tuple, has_previous: jax.Array) -> Any:
+        """A fresh strategy state at ``mean``; with ``keep_covariance``, ``covariance`` = (C, B, D) carries over."""
         state = self.strategy.init(key, mean, self.params)
-        if self.config.keep_covariance and previous is not None and hasattr(state, "C"):
-            state = state.replace(C=previous.C, B=previous.B, D=previous.D)
+        if self.config.keep_covariance and hasattr(state, "C"):
+            keep = lambda new, old: jnp.where(has_previous, old.astype(new.dtype), new)  # noqa: E731
+            c, b, d = covariance
+            state = state.replace(C=keep(state.C, c), B=keep(state.B, b), D=keep(state.D, d))
         return state
+
+    def covariance_of(self, state: Any | None) -> tuple:
+        """(C, B, D) of a CMA-family state as float32 (identity when ``state`` is None or has none)."""
+        dim = self.knot_shape[0] * self.knot_shape[1]
+        if state is None or not hasattr(state, "C"):
+            return (
+                jnp.eye(dim, dtype=jnp.float32),
+                jnp.eye(dim, dtype=jnp.float32),
+                jnp.ones(dim, jnp.float32),
+            )
+        return tuple(jnp.asarray(x, jnp.float32) for x in (state.C, state.B, state.D))
 
     def _advance(
         self, carry: dict, env: EnvParams, stage: jax.Array, start: jax.Array, active: jax.Array, chunk: int
@@ -436,7 +452,9 @@ def _run(
         key, k_init = jax.random.split(key)
         return {
             "key": key,
-            "es": search.start(k_init, mean, previous),
+            "es": search.start(
+                k_init, mean, search.covariance_of(previous), jnp.asarray(previous is not None)
+            ),
             "best_x": jnp.asarray(mean, jnp.float32),
             "best_utility": jnp.asarray(mean_utility, jnp.float32),
         }
@@ -462,6 +480,7 @@ def _run(
         carry, progress_state = restored
     else:
         progress_state["initial_utility"] = utility_of(zero, envs[0])
+        progress_state["initial_knots"] = np.zeros(dim).tolist()
         carry = fresh_carry(0, zero, None, progress_state["initial_utility"])
     stage_results = [_stage_from_json(s) for s in progress_state["stages"]]
 
@@ -493,6 +512,9 @@ def _run(
                     best_utility=float(m.utility[0]),
                     success=bool(m.success[0]),
                     best_knots=best_knots,
+                    initial_knots=np.asarray(progress_state["initial_knots"], np.float32).reshape(
+                        search.knot_shape
+                    ),
                     best_per_generation=np.asarray(progress_state["best"], np.float32),
                     mean_per_generation=np.asarray(progress_state["mean"], np.float32),
                     initial_utility=float(progress_state["initial_utility"]),
@@ -512,6 +534,7 @@ def _run(
                     warm = jnp.asarray(best_knots.reshape(-1))
                     # Utility of the warm start in the new environment: the paper's "drop".
                     progress_state["initial_utility"] = utility_of(warm, envs[next_stage])
+                    progress_state["initial_knots"] = best_knots.reshape(-1).tolist()
                     carry = fresh_carry(next_stage, warm, carry["es"], progress_state["initial_utility"])
                     progress_state.update(stage=next_stage, generation=0, best=[], mean=[])
                 if checkpointer is not None:
@@ -554,6 +577,7 @@ def _step_of(progress_state) -> int:
 def _stage_to_json(s: StageResult) -> dict[str, Any]:
     d = s.summary()
     d["best_knots"] = s.best_knots.tolist()
+    d["initial_knots"] = s.initial_knots.tolist()
     d["best_per_generation"] = s.best_per_generation.tolist()
     d["mean_per_generation"] = s.mean_per_generation.tolist()
     return d
@@ -567,6 +591,7 @@ def _stage_from_json(d: dict[str, Any]) -> StageResult:
         best_utility=d["best_utility"],
         success=d["success"],
         best_knots=np.asarray(d["best_knots"], np.float32),
+        initial_knots=np.asarray(d["initial_knots"], np.float32),
         best_per_generation=np.asarray(d["best_per_generation"], np.float32),
         mean_per_generation=np.asarray(d["mean_per_generation"], np.float32),
         initial_utility=d["initial_utility"],

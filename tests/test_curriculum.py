@@ -1,0 +1,234 @@
+import dataclasses
+import json
+import logging
+import os
+import signal
+import subprocess
+import sys
+import textwrap
+from pathlib import Path
+
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+import mjx_curriculum as mc
+from mjx_curriculum import curriculum as cur
+
+TINY = dict(heights=(0.0, 0.05, 0.1), generations=3, population=8, backend="native", seed=3)
+
+
+@pytest.fixture(scope="module")
+def tiny_task(short_cheetah):
+    return short_cheetah
+
+
+@pytest.fixture(scope="module")
+def tiny_result(tiny_task):
+    config = mc.CurriculumConfig(**TINY, continue_on_failure=True)
+    return mc.run_curriculum(tiny_task, config)
+
+
+def test_runs_all_stages_and_reports(tiny_result):
+    r = tiny_result
+    assert [s.index for s in r.stages] == [0, 1, 2]
+    assert [s.env["box_height"] for s in r.stages] == [0.0, 0.05, 0.1]
+    for s in r.stages:
+        assert s.best_per_generation.shape == (3,) and s.mean_per_generation.shape == (3,)
+        assert s.best_knots.shape == (20, 6)
+        # The stage's best is at least its warm start and at least every generation's best.
+        assert s.best_utility >= s.initial_utility - 1e-4
+        assert s.best_utility >= s.best_per_generation.max() - 1e-3
+    assert r.compile_time > 0 and r.wall_time > r.compile_time
+    json.dumps(r.summary())  # serialisable
+
+
+def test_warm_start_passes_previous_best(tiny_result):
+    stages = tiny_result.stages
+    np.testing.assert_array_equal(stages[0].initial_knots, np.zeros((20, 6)))
+    for prev, nxt in zip(stages, stages[1:]):
+        np.testing.assert_array_equal(nxt.initial_knots, prev.best_knots)
+
+
+def test_strategy_init_uses_the_given_mean(tiny_task):
+    config = mc.CurriculumConfig(**TINY)
+    fitness = mc.make_fitness(tiny_task, 20, "native")
+    search = cur._Search(tiny_task, config, fitness, "curriculum", 3)
+    mean = jnp.arange(120, dtype=jnp.float32) / 100
+    state = search.start(cur.jax.random.PRNGKey(0), mean, search.covariance_of(None), jnp.asarray(False))
+    np.testing.assert_allclose(state.mean, mean)
+    assert float(state.std) == pytest.approx(config.sigma)
+
+
+def test_stop_rule(tiny_task):
+    # Three generations of eight members cannot solve the jump: the run stops after stage 0.
+    r = mc.run_curriculum(tiny_task, mc.CurriculumConfig(**TINY))
+    assert len(r.stages) == 1 and r.failed_stage == 0 and not r.solved
+
+
+def test_baseline_budget_equals_curriculum(tiny_task, tiny_result):
+    b = mc.run_baseline(tiny_task, mc.CurriculumConfig(**TINY, continue_on_failure=True))
+    assert len(b.stages) == 1
+    assert b.stages[0].generations == sum(s.generations for s in tiny_result.stages)
+    assert b.population == tiny_result.population
+    assert b.stages[0].env["box_height"] == 0.1
+    assert b.env_steps == tiny_result.env_steps
+
+
+@pytest.fixture
+def compiled_names(caplog):
+    """Names of the functions XLA compiles while the test runs (from jax's compile log)."""
+    import jax
+
+    previous = jax.config.jax_log_compiles
+    jax.config.update("jax_log_compiles", True)
+    caplog.set_level(logging.WARNING, logger="jax._src.interpreters.pxla")
+
+    def names():
+        return [m.split("Compiling ")[1].split(" ")[0] for m in caplog.messages if m.startswith("Compiling ")]
+
+    yield names
+    jax.config.update("jax_log_compiles", previous)
+
+
+def test_one_compilation_across_stages(tiny_task, compiled_names, count_compiles):
+    counts = {}
+    with count_compiles() as counter:
+        config = mc.CurriculumConfig(**dict(TINY, seed=11), continue_on_failure=True)
+        mc.run_curriculum(
+            tiny_task, config, progress=lambda p: counts.setdefault(p.stage, []).append(counter.count)
+        )
+    names = compiled_names()
+    # The generation chunk, the stage start and the best-member evaluation: each compiled once for 3 stages.
+    assert names.count("jit(_advance)") == 1
+    assert names.count("jit(_start)") == 1
+    assert names.count("jit(metrics)") == 1
+    # Nothing at all is compiled once stage 1 has begun.
+    assert counts[2][-1] == counts[1][0]
+
+
+def test_friction_and_force_axes_do_not_recompile(tiny_task, compiled_names):
+    axes = (mc.EnvAxis("friction_scale", 1.0, 0.5), mc.EnvAxis("force_scale", 1.5, 1.0))
+    config = mc.CurriculumConfig(**dict(TINY, seed=12), axes=axes, continue_on_failure=True)
+    envs = config.stage_envs(tiny_task)
+    assert [e.friction_scale for e in envs] == [1.0, 0.75, 0.5]
+    assert [e.force_scale for e in envs] == [1.5, 1.25, 1.0]
+    r = mc.run_curriculum(tiny_task, config)
+    assert compiled_names().count("jit(_advance)") == 1
+    assert r.stages[1].env["friction_scale"] == 0.75
+
+
+def test_determinism(tiny_task, tiny_result):
+    again = mc.run_curriculum(tiny_task, mc.CurriculumConfig(**TINY, continue_on_failure=True))
+    for a, b in zip(tiny_result.stages, again.stages):
+        np.testing.assert_array_equal(a.best_knots, b.best_knots)
+        np.testing.assert_array_equal(a.best_per_generation, b.best_per_generation)
+
+
+@pytest.mark.parametrize("strategy", ["Sep_CMA_ES", "SNES"])
+def test_strategies_by_name(tiny_task, strategy):
+    config = mc.CurriculumConfig(**dict(TINY, heights=(0.0,), generations=2), strategy=strategy)
+    r = mc.run_curriculum(tiny_task, config)
+    assert r.config["strategy"] == strategy
+    assert np.all(np.isfinite(r.stages[0].best_per_generation))
+
+
+@pytest.mark.parametrize(
+    "kwargs, match",
+    [
+        ({"strategy": "PSO_X"}, "unknown strategy"),
+        ({"population": 1}, "population"),
+        ({"heights": (0.0, 0.2, 0.1)}, "non-decreasing"),
+        ({"heights": (-0.1, 0.2)}, ">= 0"),
+        ({"generations": 0}, "generations"),
+        ({"sigma": 0.0}, "sigma"),
+        ({"stages": 3, "heights": (0.0, 0.1)}, "stages"),
+        ({"backend": "tpu"}, "backend"),
+    ],
+)
+def test_config_validation(kwargs, match):
+    with pytest.raises(ValueError, match=match):
+        mc.CurriculumConfig(**kwargs)
+
+
+def test_default_population_and_heights(laikago):
+    assert mc.default_population(120) == 18
+    config = mc.CurriculumConfig()
+    assert config.resolved_heights(laikago) == pytest.approx(tuple(np.arange(9) * 0.05))
+    assert config.resolved_population(laikago) == 18
+    assert mc.CurriculumConfig(stages=5).resolved_heights(laikago) == pytest.approx((0, 0.1, 0.2, 0.3, 0.4))
+    with pytest.raises(ValueError, match="limit"):
+        mc.CurriculumConfig(heights=(0.0, 2.0)).resolved_heights(laikago)
+
+
+SCRIPT = textwrap.dedent(
+    """
+    import dataclasses, json, sys, time
+    import mjx_curriculum as mc
+    task = dataclasses.replace(mc.tasks.get("half_cheetah_jump"), duration=0.2)
+    config = mc.CurriculumConfig(heights=(0.0, 0.05, 0.1), generations=4, population=8, backend="native",
+                                 seed=5, continue_on_failure=True, checkpoint_every=1)
+    slow = float(sys.argv[2])
+    def progress(p):
+        print("progress", p.stage, p.generation, flush=True)
+        time.sleep(slow)
+    r = mc.run_curriculum(task, config, checkpoint_dir=sys.argv[1], progress=progress)
+    out = {"knots": [s.best_knots.tolist() for s in r.stages],
+           "best": [s.best_per_generation.tolist() for s in r.stages]}
+    open(sys.argv[3], "w").write(json.dumps(out))
+    """
+)
+
+
+def _script_env():
+    env = dict(os.environ)
+    env["PYTHONPATH"] = str(Path(__file__).resolve().parents[1]) + os.pathsep + env.get("PYTHONPATH", "")
+    return env
+
+
+def test_sigkill_and_resume_gives_identical_result(tmp_path):
+    script = tmp_path / "run.py"
+    script.write_text(SCRIPT)
+    env = _script_env()
+    # Uninterrupted reference.
+    subprocess.run(
+        [sys.executable, str(script), str(tmp_path / "ref_ckpt"), "0", str(tmp_path / "ref.json")],
+        check=True,
+        env=env,
+        capture_output=True,
+    )
+    # Killed mid-stage-1, then resumed in the same folder.
+    proc = subprocess.Popen(
+        [sys.executable, str(script), str(tmp_path / "ckpt"), "0.3", str(tmp_path / "a.json")],
+        stdout=subprocess.PIPE,
+        text=True,
+        env=env,
+    )
+    for line in proc.stdout:
+        if line.startswith("progress 1 2"):
+            proc.send_signal(signal.SIGKILL)
+            break
+    proc.wait()
+    assert proc.returncode == -signal.SIGKILL
+    assert not (tmp_path / "a.json").exists()
+    resumed = subprocess.run(
+        [sys.executable, str(script), str(tmp_path / "ckpt"), "0", str(tmp_path / "a.json")],
+        check=True,
+        env=env,
+        capture_output=True,
+        text=True,
+    )
+    # It resumed in stage 1 rather than starting over.
+    first = next(line for line in resumed.stdout.splitlines() if line.startswith("progress"))
+    assert first.split()[1] == "1"
+    assert json.loads((tmp_path / "a.json").read_text()) == json.loads((tmp_path / "ref.json").read_text())
+
+
+def test_checkpoint_of_other_config_is_refused(tmp_path, tiny_task):
+    config = mc.CurriculumConfig(**dict(TINY, heights=(0.0,), generations=2))
+    mc.run_curriculum(tiny_task, config, checkpoint_dir=tmp_path / "c")
+    before = sorted(p.name for p in (tmp_path / "c").iterdir())
+    other = dataclasses.replace(config, sigma=0.5)
+    with pytest.raises(mc.checkpoint.CheckpointMismatchError, match="different config"):
+        mc.run_curriculum(tiny_task, other, checkpoint_dir=tmp_path / "c")
+    assert sorted(p.name for p in (tmp_path / "c").iterdir()) == before
