@@ -39,6 +39,7 @@ __all__ = [
     "RBFBasis",
     "StageResult",
     "Task",
+    "checkpoint",
     "decode",
     "default_backend",
     "default_population",

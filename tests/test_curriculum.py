@@ -1,4 +1,5 @@
 import dataclasses
+import itertools
 import json
 import logging
 import os
@@ -46,7 +47,7 @@ def test_runs_all_stages_and_reports(tiny_result):
 def test_warm_start_passes_previous_best(tiny_result):
     stages = tiny_result.stages
     np.testing.assert_array_equal(stages[0].initial_knots, np.zeros((20, 6)))
-    for prev, nxt in zip(stages, stages[1:]):
+    for prev, nxt in itertools.pairwise(stages):
         np.testing.assert_array_equal(nxt.initial_knots, prev.best_knots)
 
 
@@ -120,7 +121,7 @@ def test_friction_and_force_axes_do_not_recompile(tiny_task, compiled_names):
 
 def test_determinism(tiny_task, tiny_result):
     again = mc.run_curriculum(tiny_task, mc.CurriculumConfig(**TINY, continue_on_failure=True))
-    for a, b in zip(tiny_result.stages, again.stages):
+    for a, b in zip(tiny_result.stages, again.stages, strict=False):
         np.testing.assert_array_equal(a.best_knots, b.best_knots)
         np.testing.assert_array_equal(a.best_per_generation, b.best_per_generation)
 

@@ -39,7 +39,8 @@
     <geom name="obstacle" type="box" pos="0.65 0 0.30" size="0.25 2.0 0.30" material="obstacle"
           contype="0" conaffinity="3" friction="1.0 0.005 0.0001"/>
     <site name="goal" type="sphere" pos="1.45 0 0.48" size="0.06" rgba="0.1 0.85 0.2 0.6"/>
-    <camera name="side" pos="0.75 -3.4 0.9" xyaxes="1 0 0 0 0.22 1" fovy="50"/>
+    <!-- raised side view: sees over the 4 m wide box onto the robot, the box top and the goal -->
+    <camera name="side" pos="0.75 -4.2 2.7" xyaxes="1 0 0 0 0.54 0.84" fovy="40"/>
   </worldbody>
 
   <keyframe>

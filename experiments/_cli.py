@@ -1,0 +1,231 @@
+"""The command line shared by the experiments: parse, build the config, run, report.
+
+No algorithm lives here: the library runs the search, this file only wires
+flags to a :class:`~mjx_curriculum.CurriculumConfig` and writes the run folder
+(layout in ``docs/outputs.md``).
+"""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import datetime
+import json
+import os
+import sys
+import time
+from pathlib import Path
+
+os.environ.setdefault("MUJOCO_GL", "egl")
+
+PRESETS = {
+    # The paper: M = 9, K = 1000, N = 20, CMA-ES's default population (18 for 120 parameters).
+    "paper": {"generations": 1000, "population": None, "sigma": 0.3, "num_points": 20},
+    # Tentative GPU split (see benchmarks/results/README.md); native: what a CPU host can afford.
+    "fast": {"mjx": {"generations": 30, "population": 1024}, "native": {"generations": 40, "population": 64},
+             "sigma": 0.3, "num_points": 20},
+    # A real but small run: three stages, about 3 minutes on a 2-core CPU.
+    "quick": {"generations": 12, "population": 32, "stages": 3, "sigma": 0.3, "num_points": 20},
+}
+
+
+class _Parser(argparse.ArgumentParser):
+    def error(self, message):  # one clear line, exit code 2
+        print(f"{self.prog}: error: {message}", file=sys.stderr)
+        raise SystemExit(2)
+
+
+def build_parser(task_name: str, description: str) -> argparse.ArgumentParser:
+    p = _Parser(prog=f"python -m experiments.{task_name.replace('_jump', '')}_jump", description=description,
+                formatter_class=argparse.RawDescriptionHelpFormatter)
+    p.add_argument("--preset", default="fast", help="paper, fast (default) or quick; flags below override it")
+    p.add_argument("--stages", type=int, help="number of curriculum stages M")
+    p.add_argument("--heights", type=float, nargs="+", help="box height per stage, m (non-decreasing)")
+    p.add_argument("--generations", type=int, help="CMA-ES generations per stage K")
+    p.add_argument("--population", type=int, help="members per generation (>= 2)")
+    p.add_argument("--sigma", type=float, help="initial step size at each stage start, knot units")
+    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--backend", default="auto", help="auto, mjx or native")
+    p.add_argument("--strategy", default="CMA_ES", help="CMA_ES, Sep_CMA_ES or SNES")
+    p.add_argument("--num-points", type=int, help="RBF target points N per action dimension")
+    p.add_argument("--checkpoint-every", type=int, help="generations between checkpoints (default: per stage)")
+    p.add_argument("--skip-curriculum", action="store_true", help="run only the baseline")
+    p.add_argument("--skip-baseline", action="store_true", help="run only the curriculum")
+    p.add_argument("--continue-on-failure", action="store_true", help="go on after a failed stage")
+    p.add_argument("--no-video", action="store_true", help="skip the GIFs and filmstrips")
+    p.add_argument("--duration", type=float, help=argparse.SUPPRESS)  # tests only: shorter episodes
+    p.add_argument("--out", type=Path, help="run folder (default runs/<task>-<timestamp>/)")
+    p.add_argument("--resume", action="store_true", help="continue the run in --out from its checkpoints")
+    return p
+
+
+def _fail(message: str) -> None:
+    print(f"error: {message}", file=sys.stderr)
+    raise SystemExit(2)
+
+
+def resolve_config(args, task, mc):
+    if args.preset not in PRESETS:
+        _fail(f"unknown preset {args.preset!r}; valid presets: {', '.join(PRESETS)}")
+    backend = args.backend
+    if backend not in ("auto", "mjx", "native"):
+        _fail(f"unknown backend {backend!r}; valid backends: auto, mjx, native")
+    resolved_backend = mc.default_backend() if backend == "auto" else backend
+    preset = dict(PRESETS[args.preset])
+    preset.update(preset.pop(resolved_backend, {}))
+    preset.pop("mjx", None)
+    preset.pop("native", None)
+    fields = {
+        "stages": args.stages if args.stages is not None else preset.get("stages"),
+        "heights": tuple(args.heights) if args.heights else None,
+        "generations": args.generations if args.generations is not None else preset["generations"],
+        "population": args.population if args.population is not None else preset["population"],
+        "sigma": args.sigma if args.sigma is not None else preset["sigma"],
+        "num_points": args.num_points if args.num_points is not None else preset["num_points"],
+        "strategy": args.strategy,
+        "seed": args.seed,
+        "backend": resolved_backend,
+        "continue_on_failure": args.continue_on_failure,
+        "checkpoint_every": args.checkpoint_every,
+    }
+    if fields["heights"] is not None and args.stages is None:
+        fields["stages"] = None
+    try:
+        config = mc.CurriculumConfig(**fields)
+        config.stage_envs(task)
+    except ValueError as e:
+        _fail(str(e))
+    return config
+
+
+def _prepare_out(args, task_name: str) -> Path:
+    out = args.out or Path("runs") / f"{task_name}-{datetime.datetime.now():%Y%m%d-%H%M%S}"
+    if args.resume:
+        if not (out / "config.json").is_file():
+            _fail(f"--resume needs a run folder with config.json; {out} has none")
+        return out
+    if out.exists() and any(out.iterdir()):
+        _fail(f"{out} is not empty; pass --resume to continue it or choose another --out")
+    try:
+        out.mkdir(parents=True, exist_ok=True)
+        probe = out / ".write-test"
+        probe.write_text("")
+        probe.unlink()
+    except OSError as e:
+        _fail(f"cannot write to {out}: {e.strerror or e}")
+    return out
+
+
+class _ProgressBar:
+    """A tqdm bar per stage on a terminal; plain lines every 10% otherwise."""
+
+    def __init__(self, steps_per_generation: int):
+        self.steps = steps_per_generation
+        self.tty = sys.stderr.isatty()
+        self.bar = None
+        self.key = None
+        self.t0 = time.perf_counter()
+        self.solved = 0
+
+    def __call__(self, p):
+        key = (p.run, p.stage)
+        if key != self.key:
+            self.close()
+            self.key, self.t0 = key, time.perf_counter()
+            if self.tty:
+                from tqdm import tqdm
+
+                self.bar = tqdm(total=p.generations, desc=f"{p.run} stage {p.stage}", leave=True, file=sys.stderr)
+        rate = self.steps * p.generation / max(time.perf_counter() - self.t0, 1e-9)
+        if self.bar is not None:
+            self.bar.update(1)
+            self.bar.set_postfix(best=f"{p.best_so_far:.2f}", solved=self.solved, steps_s=f"{rate:.3g}")
+        elif p.generation == p.generations or p.generation % max(1, p.generations // 10) == 0:
+            eta = (time.perf_counter() - self.t0) / p.generation * (p.generations - p.generation)
+            print(f"[{p.run} stage {p.stage}] gen {p.generation}/{p.generations} best {p.best_so_far:.3f} "
+                  f"solved {self.solved} {rate:.3g} env-steps/s eta {eta:.0f}s", file=sys.stderr, flush=True)
+
+    def close(self):
+        if self.bar is not None:
+            self.bar.close()
+            self.bar = None
+
+
+def _media(out: Path, name: str, result, fitness, task, mc) -> list[str]:
+    from mjx_curriculum import render
+
+    stage = result.last_solved() or result.stages[-1]
+    env = mc.EnvParams(**stage.env)
+    fps = 25
+    stride = max(1, round(1 / (fps * task.control_dt)))
+    m = fitness.metrics(np.asarray(stage.best_knots)[None], env, trajectory=True, stride=stride)
+    frames = render.render_frames(task, np.asarray(m.trajectory[0]), env)
+    tag = f"{name}_stage{stage.index}"
+    render.save_gif(frames, out / f"{tag}.gif", fps)
+    render.filmstrip(frames, out / f"{tag}_filmstrip.png")
+    return [f"{tag}.gif", f"{tag}_filmstrip.png"]
+
+
+def main(task_name: str, description: str, argv=None) -> int:
+    parser = build_parser(task_name, description)
+    args = parser.parse_args(argv)
+    import jax
+
+    import mjx_curriculum as mc
+    from mjx_curriculum import report
+
+    task = mc.tasks.get(task_name)
+    if args.duration is not None:
+        task = dataclasses.replace(task, duration=args.duration)
+    out = _prepare_out(args, task_name)
+    if args.resume:
+        saved = json.loads((out / "config.json").read_text())
+        config = mc.CurriculumConfig(**{k: (tuple(v) if isinstance(v, list) else v)
+                                        for k, v in saved["config"].items() if k not in ("axes", "fitness_options")})
+        args.skip_curriculum, args.skip_baseline = saved["skip_curriculum"], saved["skip_baseline"]
+    else:
+        config = resolve_config(args, task, mc)
+        saved = {"task": task_name, "preset": args.preset, "config": config.to_dict(),
+                 "skip_curriculum": args.skip_curriculum, "skip_baseline": args.skip_baseline,
+                 "device": jax.devices()[0].device_kind, "duration": task.duration}
+        (out / "config.json").write_text(json.dumps(saved, indent=2))
+    population = config.resolved_population(task)
+    print(f"task {task.name}: T = {task.duration} s, {task.num_steps} control steps of {task.control_dt} s")
+    print(f"backend {config.backend} on {jax.devices()[0].device_kind}; preset {saved['preset']}")
+    print(f"stages {len(config.resolved_heights(task))} heights {list(config.resolved_heights(task))}")
+    print(f"generations/stage {config.generations}, population {population}, sigma {config.sigma}, "
+          f"strategy {config.strategy}, N {config.num_points}, seed {config.seed}")
+    print(f"output {out}")
+    bar = _ProgressBar(population * task.num_steps * task.n_substeps)
+    curriculum = baseline = None
+    try:
+        if not args.skip_curriculum:
+            curriculum = mc.run_curriculum(task, config, checkpoint_dir=out / "checkpoints" / "curriculum",
+                                           progress=bar)
+            bar.close()
+        if not args.skip_baseline:
+            baseline = mc.run_baseline(task, config, checkpoint_dir=out / "checkpoints" / "baseline", progress=bar)
+            bar.close()
+    except KeyboardInterrupt:
+        bar.close()
+        print(f"\ninterrupted; checkpoints kept. Resume with:\n  python -m experiments.{task_name} --out {out} --resume",
+              file=sys.stderr)
+        return 130
+    report.write_metrics(out, task.name, jax.devices()[0].device_kind, curriculum, baseline)
+    report.plot_curves(out / "curves.png", curriculum, baseline, title=f"{task.name}: curriculum vs direct CMA-ES")
+    files = ["config.json", "metrics.json", "best_knots.npz", "curves.png"]
+    if not args.no_video:
+        fitness = mc.make_fitness(task, config.num_points, config.backend, options=config.fitness_options)
+        for name, result in (("curriculum", curriculum), ("baseline", baseline)):
+            if result is not None:
+                files += _media(out, name, result, fitness, task, mc)
+    print()
+    for result in (curriculum, baseline):
+        if result is not None:
+            print(report.summary_table(result))
+            print()
+    print(f"wrote {', '.join(files)} to {out}")
+    return 0
+
+
+import numpy as np  # noqa: E402  (after the MUJOCO_GL default is set)

@@ -1,0 +1,150 @@
+"""What a run leaves behind: metrics.json, best_knots.npz, curves.png, a summary table.
+
+The schema of ``metrics.json`` is in ``docs/outputs.md`` and in
+:data:`METRICS_SCHEMA` (JSON Schema), which the tests validate against.
+"""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from mjx_curriculum.curriculum import CurriculumResult
+
+__all__ = ["METRICS_SCHEMA", "plot_curves", "summary_table", "write_metrics"]
+
+SCHEMA_VERSION = 1
+
+_STAGE = {
+    "type": "object",
+    "required": ["index", "env", "generations", "best_utility", "initial_utility", "success", "final_position",
+                 "goal_distance", "uprightness", "max_height", "diverged", "wall_time_s"],
+    "properties": {
+        "index": {"type": "integer", "minimum": 0},
+        "env": {"type": "object", "required": ["box_height", "friction_scale", "force_scale"]},
+        "generations": {"type": "integer", "minimum": 1},
+        "best_utility": {"type": "number"},
+        "initial_utility": {"type": "number"},
+        "success": {"type": "boolean"},
+        "final_position": {"type": "array", "items": {"type": "number"}},
+        "goal_distance": {"type": "number"},
+        "uprightness": {"type": "number"},
+        "max_height": {"type": "number"},
+        "diverged": {"type": "boolean"},
+        "wall_time_s": {"type": "number", "minimum": 0},
+    },
+}
+_RUN = {
+    "type": "object",
+    "required": ["run", "task", "backend", "population", "planned_stages", "completed_stages", "failed_stage",
+                 "solved", "wall_time_s", "compile_time_s", "env_steps", "stages"],
+    "properties": {
+        "run": {"enum": ["curriculum", "baseline"]},
+        "task": {"type": "string"},
+        "backend": {"enum": ["mjx", "native"]},
+        "population": {"type": "integer", "minimum": 2},
+        "planned_stages": {"type": "integer", "minimum": 1},
+        "completed_stages": {"type": "integer", "minimum": 0},
+        "failed_stage": {"type": ["integer", "null"]},
+        "solved": {"type": "boolean"},
+        "wall_time_s": {"type": "number", "minimum": 0},
+        "compile_time_s": {"type": "number", "minimum": 0},
+        "env_steps": {"type": "integer", "minimum": 0},
+        "stages": {"type": "array", "items": _STAGE},
+    },
+}
+METRICS_SCHEMA: dict[str, Any] = {
+    "$schema": "https://json-schema.org/draft/2020-12/schema",
+    "type": "object",
+    "required": ["schema_version", "task", "device", "curriculum", "baseline"],
+    "properties": {
+        "schema_version": {"const": SCHEMA_VERSION},
+        "task": {"type": "string"},
+        "device": {"type": "string"},
+        "curriculum": {"oneOf": [_RUN, {"type": "null"}]},
+        "baseline": {"oneOf": [_RUN, {"type": "null"}]},
+    },
+}
+
+
+def _finite(obj):
+    """JSON has no inf/nan: write them as null."""
+    if isinstance(obj, float):
+        return obj if np.isfinite(obj) else None
+    if isinstance(obj, dict):
+        return {k: _finite(v) for k, v in obj.items()}
+    if isinstance(obj, list):
+        return [_finite(v) for v in obj]
+    return obj
+
+
+def write_metrics(folder: Path, task: str, device: str, curriculum: CurriculumResult | None,
+                  baseline: CurriculumResult | None) -> Path:
+    """``metrics.json`` and ``best_knots.npz`` in ``folder``."""
+    data = {
+        "schema_version": SCHEMA_VERSION,
+        "task": task,
+        "device": device,
+        "curriculum": curriculum.summary() if curriculum else None,
+        "baseline": baseline.summary() if baseline else None,
+    }
+    path = folder / "metrics.json"
+    path.write_text(json.dumps(_finite(data), indent=2))
+    arrays = {}
+    for name, result in (("curriculum", curriculum), ("baseline", baseline)):
+        if result is not None:
+            arrays.update({f"{name}_{k}": v for k, v in result.arrays().items()})
+    np.savez(folder / "best_knots.npz", **arrays)
+    return path
+
+
+def plot_curves(path: Path, curriculum: CurriculumResult | None, baseline: CurriculumResult | None,
+                title: str = "") -> Path:
+    """The paper's Fig. 3: best utility per generation over all stages; the baseline dashed."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, ax = plt.subplots(figsize=(8, 4.5))
+    if curriculum is not None:
+        start = 0
+        for s in curriculum.stages:
+            gens = np.arange(start, start + len(s.best_per_generation)) + 1
+            color = "tab:blue" if s.success else "tab:red"
+            ax.plot(gens, s.best_per_generation, "-", color=color, lw=1.5)
+            ax.axvline(start + 0.5, color="0.8", lw=0.8, zorder=0)
+            y = np.nanmax(s.best_per_generation) if len(s.best_per_generation) else 0
+            ax.text(start + 1, y, f"{s.env['box_height']:.2f} m", fontsize=7, color="0.3", va="bottom")
+            start += len(s.best_per_generation)
+        ax.plot([], [], "-", color="tab:blue", label="curriculum (stage solved)")
+        ax.plot([], [], "-", color="tab:red", label="curriculum (stage failed)")
+    if baseline is not None:
+        s = baseline.stages[0]
+        ax.plot(np.arange(1, len(s.best_per_generation) + 1), s.best_per_generation, "--", color="k",
+                lw=1.2, label=f"baseline ({s.env['box_height']:.2f} m box{', solved' if s.success else ''})")
+    ax.set_xlabel("generation")
+    ax.set_ylabel("best utility  J = -Σ ||x_t - g||")
+    ax.set_title(title, fontsize=10)
+    ax.grid(alpha=0.3)
+    ax.legend(fontsize=8, loc="lower right")
+    fig.tight_layout()
+    fig.savefig(path, dpi=120)
+    plt.close(fig)
+    return path
+
+
+def summary_table(result: CurriculumResult) -> str:
+    """One screen: stage, height, best utility, solved, generations, time."""
+    lines = [f"{result.run} ({result.backend}, population {result.population})",
+             f"{'stage':>5} {'height m':>9} {'best J':>10} {'solved':>7} {'gens':>6} {'time s':>8} {'goal dist m':>11}"]
+    for s in result.stages:
+        lines.append(f"{s.index:>5} {s.env['box_height']:>9.2f} {s.best_utility:>10.2f} {'yes' if s.success else 'no':>7} "
+                     f"{s.generations:>6} {s.wall_time:>8.1f} {s.goal_distance:>11.3f}")
+    status = "solved" if result.solved else (f"failed at stage {result.failed_stage}" if result.failed_stage is not None else "incomplete")
+    lines.append(f"{status}; wall {result.wall_time:.1f} s, compile {result.compile_time:.1f} s, "
+                 f"{result.env_steps / max(result.wall_time, 1e-9):.3g} env-steps/s")
+    return "\n".join(lines)
