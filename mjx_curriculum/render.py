@@ -24,6 +24,9 @@ __all__ = ["filmstrip", "render_frames", "save_gif", "save_still"]
 def _model(task: tasks_lib.Task, env: tasks_lib.EnvParams) -> mujoco.MjModel:
     model = copy.copy(task.mj_model)
     tasks_lib.apply_env_host(model, env, task)
+    if float(env.box_height) < C.MIN_BOX_THICKNESS:
+        # Flat ground: the sunk slab's top is flush with the floor and would z-fight with it.
+        model.geom_rgba[task._ids["box"], 3] = 0.0
     return model
 
 

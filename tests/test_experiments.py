@@ -1,0 +1,105 @@
+import json
+import os
+
+import jsonschema
+import numpy as np
+import pytest
+
+from experiments import _cli
+from mjx_curriculum import report
+
+FAST = ["--preset", "quick", "--generations", "2", "--population", "8", "--duration", "0.2", "--backend", "native"]
+
+
+@pytest.fixture(scope="module")
+def run_folder(tmp_path_factory):
+    out = tmp_path_factory.mktemp("run") / "laikago"
+    assert _cli.main("laikago_jump", "test", [*FAST, "--out", str(out)]) == 0
+    return out
+
+
+def test_end_to_end_outputs(run_folder):
+    for name in ["config.json", "metrics.json", "best_knots.npz", "curves.png",
+                 "curriculum_stage0.gif", "curriculum_stage0_filmstrip.png",
+                 "baseline_stage0.gif", "baseline_stage0_filmstrip.png"]:
+        assert (run_folder / name).is_file(), name
+        assert (run_folder / name).stat().st_size > 0
+    metrics = json.loads((run_folder / "metrics.json").read_text())
+    jsonschema.validate(metrics, report.METRICS_SCHEMA)
+    assert metrics["curriculum"]["run"] == "curriculum" and metrics["baseline"]["run"] == "baseline"
+    knots = np.load(run_folder / "best_knots.npz")
+    assert knots["curriculum_stage0_best_knots"].shape == (20, 6)
+    config = json.loads((run_folder / "config.json").read_text())
+    assert config["config"]["population"] == 8
+
+
+def test_resume_of_finished_run_reproduces_it(run_folder):
+    before = json.loads((run_folder / "metrics.json").read_text())
+    assert _cli.main("laikago_jump", "test", ["--out", str(run_folder), "--resume", "--no-video", "--duration", "0.2"]) == 0
+    after = json.loads((run_folder / "metrics.json").read_text())
+    assert [s["best_utility"] for s in after["curriculum"]["stages"]] == [
+        s["best_utility"] for s in before["curriculum"]["stages"]
+    ]
+
+
+def test_cheetah_command_runs(tmp_path):
+    out = tmp_path / "cheetah"
+    args = [*FAST, "--out", str(out), "--no-video", "--skip-baseline"]
+    assert _cli.main("half_cheetah_jump", "test", args) == 0
+    metrics = json.loads((out / "metrics.json").read_text())
+    jsonschema.validate(metrics, report.METRICS_SCHEMA)
+    assert metrics["baseline"] is None
+
+
+@pytest.mark.parametrize(
+    "extra, message",
+    [
+        (["--preset", "slow"], "unknown preset"),
+        (["--strategy", "PSO"], "unknown strategy"),
+        (["--heights", "-0.1", "0.2"], ">= 0"),
+        (["--heights", "0.0", "0.3", "0.2"], "non-decreasing"),
+        (["--population", "1"], "population"),
+        (["--backend", "cuda"], "unknown backend"),
+        (["--generations", "many"], "invalid int value"),
+    ],
+)
+def test_bad_input_exits_2_with_one_line(tmp_path, capsys, extra, message):
+    with pytest.raises(SystemExit) as exc:
+        _cli.main("laikago_jump", "test", [*FAST, "--out", str(tmp_path / "x"), *extra])
+    assert exc.value.code == 2
+    err = capsys.readouterr().err.strip()
+    assert message in err
+    assert len(err.splitlines()) == 1 and "Traceback" not in err
+
+
+def test_unwritable_out_exits_2(tmp_path, capsys):
+    locked = tmp_path / "locked"
+    locked.mkdir()
+    os.chmod(locked, 0o500)
+    try:
+        target = locked / "run"
+        if os.access(locked, os.W_OK):  # root ignores permissions: use a path under a file instead
+            (tmp_path / "file").write_text("")
+            target = tmp_path / "file" / "run"
+        with pytest.raises(SystemExit) as exc:
+            _cli.main("laikago_jump", "test", [*FAST, "--out", str(target)])
+        assert exc.value.code == 2
+        err = capsys.readouterr().err.strip()
+        assert "cannot write" in err and len(err.splitlines()) == 1
+    finally:
+        os.chmod(locked, 0o700)
+
+
+def test_non_empty_out_without_resume_is_refused(run_folder, capsys):
+    with pytest.raises(SystemExit) as exc:
+        _cli.main("laikago_jump", "test", [*FAST, "--out", str(run_folder)])
+    assert exc.value.code == 2
+    assert "--resume" in capsys.readouterr().err
+
+
+def test_help_explains(capsys):
+    with pytest.raises(SystemExit) as exc:
+        _cli.main("laikago_jump", "Laikago help text", ["--help"])
+    assert exc.value.code == 0
+    out = capsys.readouterr().out
+    assert "--preset" in out and "--resume" in out and "Laikago help text" in out
