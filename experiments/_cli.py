@@ -22,8 +22,12 @@ PRESETS = {
     # The paper: M = 9, K = 1000, N = 20, CMA-ES's default population (18 for 120 parameters).
     "paper": {"generations": 1000, "population": None, "sigma": 0.3, "num_points": 20},
     # Tentative GPU split (see benchmarks/results/README.md); native: what a CPU host can afford.
-    "fast": {"mjx": {"generations": 30, "population": 1024}, "native": {"generations": 40, "population": 64},
-             "sigma": 0.3, "num_points": 20},
+    "fast": {
+        "mjx": {"generations": 30, "population": 1024},
+        "native": {"generations": 40, "population": 64},
+        "sigma": 0.3,
+        "num_points": 20,
+    },
     # A real but small run: three stages, about 3 minutes on a 2-core CPU.
     "quick": {"generations": 12, "population": 32, "stages": 3, "sigma": 0.3, "num_points": 20},
 }
@@ -36,8 +40,11 @@ class _Parser(argparse.ArgumentParser):
 
 
 def build_parser(task_name: str, description: str) -> argparse.ArgumentParser:
-    p = _Parser(prog=f"python -m experiments.{task_name.replace('_jump', '')}_jump", description=description,
-                formatter_class=argparse.RawDescriptionHelpFormatter)
+    p = _Parser(
+        prog=f"python -m experiments.{task_name.replace('_jump', '')}_jump",
+        description=description,
+        formatter_class=argparse.RawDescriptionHelpFormatter,
+    )
     p.add_argument("--preset", default="fast", help="paper, fast (default) or quick; flags below override it")
     p.add_argument("--stages", type=int, help="number of curriculum stages M")
     p.add_argument("--heights", type=float, nargs="+", help="box height per stage, m (non-decreasing)")
@@ -48,7 +55,9 @@ def build_parser(task_name: str, description: str) -> argparse.ArgumentParser:
     p.add_argument("--backend", default="auto", help="auto, mjx or native")
     p.add_argument("--strategy", default="CMA_ES", help="CMA_ES, Sep_CMA_ES or SNES")
     p.add_argument("--num-points", type=int, help="RBF target points N per action dimension")
-    p.add_argument("--checkpoint-every", type=int, help="generations between checkpoints (default: per stage)")
+    p.add_argument(
+        "--checkpoint-every", type=int, help="generations between checkpoints (default: per stage)"
+    )
     p.add_argument("--skip-curriculum", action="store_true", help="run only the baseline")
     p.add_argument("--skip-baseline", action="store_true", help="run only the curriculum")
     p.add_argument("--continue-on-failure", action="store_true", help="go on after a failed stage")
@@ -135,15 +144,21 @@ class _ProgressBar:
             if self.tty:
                 from tqdm import tqdm
 
-                self.bar = tqdm(total=p.generations, desc=f"{p.run} stage {p.stage}", leave=True, file=sys.stderr)
+                self.bar = tqdm(
+                    total=p.generations, desc=f"{p.run} stage {p.stage}", leave=True, file=sys.stderr
+                )
         rate = self.steps * p.generation / max(time.perf_counter() - self.t0, 1e-9)
         if self.bar is not None:
             self.bar.update(1)
             self.bar.set_postfix(best=f"{p.best_so_far:.2f}", solved=self.solved, steps_s=f"{rate:.3g}")
         elif p.generation == p.generations or p.generation % max(1, p.generations // 10) == 0:
             eta = (time.perf_counter() - self.t0) / p.generation * (p.generations - p.generation)
-            print(f"[{p.run} stage {p.stage}] gen {p.generation}/{p.generations} best {p.best_so_far:.3f} "
-                  f"solved {self.solved} {rate:.3g} env-steps/s eta {eta:.0f}s", file=sys.stderr, flush=True)
+            print(
+                f"[{p.run} stage {p.stage}] gen {p.generation}/{p.generations} best {p.best_so_far:.3f} "
+                f"solved {self.solved} {rate:.3g} env-steps/s eta {eta:.0f}s",
+                file=sys.stderr,
+                flush=True,
+            )
 
     def close(self):
         if self.bar is not None:
@@ -180,39 +195,59 @@ def main(task_name: str, description: str, argv=None) -> int:
     out = _prepare_out(args, task_name)
     if args.resume:
         saved = json.loads((out / "config.json").read_text())
-        config = mc.CurriculumConfig(**{k: (tuple(v) if isinstance(v, list) else v)
-                                        for k, v in saved["config"].items() if k not in ("axes", "fitness_options")})
+        config = mc.CurriculumConfig(
+            **{
+                k: (tuple(v) if isinstance(v, list) else v)
+                for k, v in saved["config"].items()
+                if k not in ("axes", "fitness_options")
+            }
+        )
         args.skip_curriculum, args.skip_baseline = saved["skip_curriculum"], saved["skip_baseline"]
     else:
         config = resolve_config(args, task, mc)
-        saved = {"task": task_name, "preset": args.preset, "config": config.to_dict(),
-                 "skip_curriculum": args.skip_curriculum, "skip_baseline": args.skip_baseline,
-                 "device": jax.devices()[0].device_kind, "duration": task.duration}
+        saved = {
+            "task": task_name,
+            "preset": args.preset,
+            "config": config.to_dict(),
+            "skip_curriculum": args.skip_curriculum,
+            "skip_baseline": args.skip_baseline,
+            "device": jax.devices()[0].device_kind,
+            "duration": task.duration,
+        }
         (out / "config.json").write_text(json.dumps(saved, indent=2))
     population = config.resolved_population(task)
     print(f"task {task.name}: T = {task.duration} s, {task.num_steps} control steps of {task.control_dt} s")
     print(f"backend {config.backend} on {jax.devices()[0].device_kind}; preset {saved['preset']}")
     print(f"stages {len(config.resolved_heights(task))} heights {list(config.resolved_heights(task))}")
-    print(f"generations/stage {config.generations}, population {population}, sigma {config.sigma}, "
-          f"strategy {config.strategy}, N {config.num_points}, seed {config.seed}")
+    print(
+        f"generations/stage {config.generations}, population {population}, sigma {config.sigma}, "
+        f"strategy {config.strategy}, N {config.num_points}, seed {config.seed}"
+    )
     print(f"output {out}")
     bar = _ProgressBar(population * task.num_steps * task.n_substeps)
     curriculum = baseline = None
     try:
         if not args.skip_curriculum:
-            curriculum = mc.run_curriculum(task, config, checkpoint_dir=out / "checkpoints" / "curriculum",
-                                           progress=bar)
+            curriculum = mc.run_curriculum(
+                task, config, checkpoint_dir=out / "checkpoints" / "curriculum", progress=bar
+            )
             bar.close()
         if not args.skip_baseline:
-            baseline = mc.run_baseline(task, config, checkpoint_dir=out / "checkpoints" / "baseline", progress=bar)
+            baseline = mc.run_baseline(
+                task, config, checkpoint_dir=out / "checkpoints" / "baseline", progress=bar
+            )
             bar.close()
     except KeyboardInterrupt:
         bar.close()
-        print(f"\ninterrupted; checkpoints kept. Resume with:\n  python -m experiments.{task_name} --out {out} --resume",
-              file=sys.stderr)
+        print(
+            f"\ninterrupted; checkpoints kept. Resume with:\n  python -m experiments.{task_name} --out {out} --resume",
+            file=sys.stderr,
+        )
         return 130
     report.write_metrics(out, task.name, jax.devices()[0].device_kind, curriculum, baseline)
-    report.plot_curves(out / "curves.png", curriculum, baseline, title=f"{task.name}: curriculum vs direct CMA-ES")
+    report.plot_curves(
+        out / "curves.png", curriculum, baseline, title=f"{task.name}: curriculum vs direct CMA-ES"
+    )
     files = ["config.json", "metrics.json", "best_knots.npz", "curves.png"]
     if not args.no_video:
         fitness = mc.make_fitness(task, config.num_points, config.backend, options=config.fitness_options)

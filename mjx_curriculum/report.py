@@ -20,8 +20,20 @@ SCHEMA_VERSION = 1
 
 _STAGE = {
     "type": "object",
-    "required": ["index", "env", "generations", "best_utility", "initial_utility", "success", "final_position",
-                 "goal_distance", "uprightness", "max_height", "diverged", "wall_time_s"],
+    "required": [
+        "index",
+        "env",
+        "generations",
+        "best_utility",
+        "initial_utility",
+        "success",
+        "final_position",
+        "goal_distance",
+        "uprightness",
+        "max_height",
+        "diverged",
+        "wall_time_s",
+    ],
     "properties": {
         "index": {"type": "integer", "minimum": 0},
         "env": {"type": "object", "required": ["box_height", "friction_scale", "force_scale"]},
@@ -39,8 +51,20 @@ _STAGE = {
 }
 _RUN = {
     "type": "object",
-    "required": ["run", "task", "backend", "population", "planned_stages", "completed_stages", "failed_stage",
-                 "solved", "wall_time_s", "compile_time_s", "env_steps", "stages"],
+    "required": [
+        "run",
+        "task",
+        "backend",
+        "population",
+        "planned_stages",
+        "completed_stages",
+        "failed_stage",
+        "solved",
+        "wall_time_s",
+        "compile_time_s",
+        "env_steps",
+        "stages",
+    ],
     "properties": {
         "run": {"enum": ["curriculum", "baseline"]},
         "task": {"type": "string"},
@@ -81,8 +105,13 @@ def _finite(obj):
     return obj
 
 
-def write_metrics(folder: Path, task: str, device: str, curriculum: CurriculumResult | None,
-                  baseline: CurriculumResult | None) -> Path:
+def write_metrics(
+    folder: Path,
+    task: str,
+    device: str,
+    curriculum: CurriculumResult | None,
+    baseline: CurriculumResult | None,
+) -> Path:
     """``metrics.json`` and ``best_knots.npz`` in ``folder``."""
     data = {
         "schema_version": SCHEMA_VERSION,
@@ -101,8 +130,9 @@ def write_metrics(folder: Path, task: str, device: str, curriculum: CurriculumRe
     return path
 
 
-def plot_curves(path: Path, curriculum: CurriculumResult | None, baseline: CurriculumResult | None,
-                title: str = "") -> Path:
+def plot_curves(
+    path: Path, curriculum: CurriculumResult | None, baseline: CurriculumResult | None, title: str = ""
+) -> Path:
     """The paper's Fig. 3: best utility per generation over all stages; the baseline dashed."""
     import matplotlib
 
@@ -124,8 +154,14 @@ def plot_curves(path: Path, curriculum: CurriculumResult | None, baseline: Curri
         ax.plot([], [], "-", color="tab:red", label="curriculum (stage failed)")
     if baseline is not None:
         s = baseline.stages[0]
-        ax.plot(np.arange(1, len(s.best_per_generation) + 1), s.best_per_generation, "--", color="k",
-                lw=1.2, label=f"baseline ({s.env['box_height']:.2f} m box{', solved' if s.success else ''})")
+        ax.plot(
+            np.arange(1, len(s.best_per_generation) + 1),
+            s.best_per_generation,
+            "--",
+            color="k",
+            lw=1.2,
+            label=f"baseline ({s.env['box_height']:.2f} m box{', solved' if s.success else ''})",
+        )
     ax.set_xlabel("generation")
     ax.set_ylabel("best utility  J = -Σ ||x_t - g||")
     ax.set_title(title, fontsize=10)
@@ -139,12 +175,22 @@ def plot_curves(path: Path, curriculum: CurriculumResult | None, baseline: Curri
 
 def summary_table(result: CurriculumResult) -> str:
     """One screen: stage, height, best utility, solved, generations, time."""
-    lines = [f"{result.run} ({result.backend}, population {result.population})",
-             f"{'stage':>5} {'height m':>9} {'best J':>10} {'solved':>7} {'gens':>6} {'time s':>8} {'goal dist m':>11}"]
+    lines = [
+        f"{result.run} ({result.backend}, population {result.population})",
+        f"{'stage':>5} {'height m':>9} {'best J':>10} {'solved':>7} {'gens':>6} {'time s':>8} {'goal dist m':>11}",
+    ]
     for s in result.stages:
-        lines.append(f"{s.index:>5} {s.env['box_height']:>9.2f} {s.best_utility:>10.2f} {'yes' if s.success else 'no':>7} "
-                     f"{s.generations:>6} {s.wall_time:>8.1f} {s.goal_distance:>11.3f}")
-    status = "solved" if result.solved else (f"failed at stage {result.failed_stage}" if result.failed_stage is not None else "incomplete")
-    lines.append(f"{status}; wall {result.wall_time:.1f} s, compile {result.compile_time:.1f} s, "
-                 f"{result.env_steps / max(result.wall_time, 1e-9):.3g} env-steps/s")
+        lines.append(
+            f"{s.index:>5} {s.env['box_height']:>9.2f} {s.best_utility:>10.2f} {'yes' if s.success else 'no':>7} "
+            f"{s.generations:>6} {s.wall_time:>8.1f} {s.goal_distance:>11.3f}"
+        )
+    status = (
+        "solved"
+        if result.solved
+        else (f"failed at stage {result.failed_stage}" if result.failed_stage is not None else "incomplete")
+    )
+    lines.append(
+        f"{status}; wall {result.wall_time:.1f} s, compile {result.compile_time:.1f} s, "
+        f"{result.env_steps / max(result.wall_time, 1e-9):.3g} env-steps/s"
+    )
     return "\n".join(lines)

@@ -8,7 +8,18 @@ import pytest
 from experiments import _cli
 from mjx_curriculum import report
 
-FAST = ["--preset", "quick", "--generations", "2", "--population", "8", "--duration", "0.2", "--backend", "native"]
+FAST = [
+    "--preset",
+    "quick",
+    "--generations",
+    "2",
+    "--population",
+    "8",
+    "--duration",
+    "0.2",
+    "--backend",
+    "native",
+]
 
 
 @pytest.fixture(scope="module")
@@ -19,9 +30,16 @@ def run_folder(tmp_path_factory):
 
 
 def test_end_to_end_outputs(run_folder):
-    for name in ["config.json", "metrics.json", "best_knots.npz", "curves.png",
-                 "curriculum_stage0.gif", "curriculum_stage0_filmstrip.png",
-                 "baseline_stage0.gif", "baseline_stage0_filmstrip.png"]:
+    for name in [
+        "config.json",
+        "metrics.json",
+        "best_knots.npz",
+        "curves.png",
+        "curriculum_stage0.gif",
+        "curriculum_stage0_filmstrip.png",
+        "baseline_stage0.gif",
+        "baseline_stage0_filmstrip.png",
+    ]:
         assert (run_folder / name).is_file(), name
         assert (run_folder / name).stat().st_size > 0
     metrics = json.loads((run_folder / "metrics.json").read_text())
@@ -35,7 +53,12 @@ def test_end_to_end_outputs(run_folder):
 
 def test_resume_of_finished_run_reproduces_it(run_folder):
     before = json.loads((run_folder / "metrics.json").read_text())
-    assert _cli.main("laikago_jump", "test", ["--out", str(run_folder), "--resume", "--no-video", "--duration", "0.2"]) == 0
+    assert (
+        _cli.main(
+            "laikago_jump", "test", ["--out", str(run_folder), "--resume", "--no-video", "--duration", "0.2"]
+        )
+        == 0
+    )
     after = json.loads((run_folder / "metrics.json").read_text())
     assert [s["best_utility"] for s in after["curriculum"]["stages"]] == [
         s["best_utility"] for s in before["curriculum"]["stages"]
