@@ -27,7 +27,7 @@ import jax
 import jax.numpy as jnp
 
 import mjx_curriculum as mc
-from mjx_curriculum import _native
+from mjx_curriculum import _native, sharding
 
 
 def machine_info() -> dict:
@@ -54,8 +54,19 @@ def peak_memory() -> int | None:
     return None if not stats else int(stats.get("peak_bytes_in_use", 0))
 
 
-def measure(task, backend: str, population: int, repeats: int, num_points: int, height: float) -> dict:
-    fitness = mc.make_fitness(task, num_points, backend)
+def measure(
+    task,
+    backend: str,
+    population: int,
+    repeats: int,
+    num_points: int,
+    height: float,
+    devices: int | None = None,
+) -> dict:
+    mesh = None
+    if backend == "mjx" and devices is not None:
+        mesh = sharding.population_mesh(jax.devices()[:devices])
+    fitness = mc.make_fitness(task, num_points, backend, mesh=mesh)
     key = jax.random.PRNGKey(population)
     knots = 0.2 * jax.random.normal(key, (population, *fitness.knot_shape))
     env = jnp.float32(height)
@@ -84,7 +95,26 @@ def measure(task, backend: str, population: int, repeats: int, num_points: int, 
         "device_kind": jax.devices()[0].device_kind
         if fitness.backend == "mjx"
         else f"cpu x{_native.num_threads()}",
+        "devices": (devices or 1) if fitness.backend == "mjx" else 0,
     }
+
+
+def add_scaling(rows: list[dict]) -> None:
+    """``scaling_efficiency`` = steps/s on n devices / (n x steps/s on one), same task and population."""
+    single = {
+        (r["task"], r["population"]): r["steps_per_s"]
+        for r in rows
+        if r["backend"] == "mjx" and r["devices"] == 1
+    }
+    for r in rows:
+        base = single.get((r["task"], r["population"]))
+        if r["backend"] == "mjx" and base:
+            r["scaling_efficiency"] = r["steps_per_s"] / (r["devices"] * base)
+            if r["devices"] > 1:
+                print(
+                    f"  {r['task']} population {r['population']}: {r['devices']} devices, "
+                    f"scaling efficiency {r['scaling_efficiency']:.2f}"
+                )
 
 
 def plot(rows: list[dict], path: Path) -> None:
@@ -141,6 +171,13 @@ def main(argv=None) -> int:
     parser.add_argument(
         "--duration", type=float, default=None, help="override the episode length, s (tiny CI runs)"
     )
+    parser.add_argument(
+        "--devices",
+        nargs="+",
+        type=int,
+        default=None,
+        help="MJX device counts to shard the population over (e.g. 1 2 4); default: one device",
+    )
     parser.add_argument("--out", type=Path, default=Path("benchmarks/results/throughput.json"))
     args = parser.parse_args(argv)
     if args.repeats < 1 or any(p < 1 for p in args.populations):
@@ -153,23 +190,31 @@ def main(argv=None) -> int:
         return 2
     if args.duration is not None:
         tasks = [dataclasses.replace(t, duration=args.duration) for t in tasks]
+    if args.devices and max(args.devices) > jax.device_count():
+        print(
+            f"error: --devices asks for {max(args.devices)} devices, {jax.device_count()} present",
+            file=sys.stderr,
+        )
+        return 2
     rows = []
-    print(f"{'task':<18} {'backend':<7} {'pop':>6} {'steps/s':>12} {'s/gen':>9} {'compile s':>9}")
+    print(f"{'task':<18} {'backend':<7} {'dev':>3} {'pop':>6} {'steps/s':>12} {'s/gen':>9} {'compile s':>9}")
     for task in tasks:
         for backend in args.backends:
             pops = args.populations
             if backend == "native":
                 pops = args.native_populations or [p for p in args.populations if p <= 4096]
-            for pop in pops:
-                row = measure(
-                    task, backend, pop, args.repeats, args.num_points, min(args.height, task.max_box_height)
-                )
-                rows.append(row)
-                print(
-                    f"{row['task']:<18} {row['backend']:<7} {pop:>6} {row['steps_per_s']:>12.4g} "
-                    f"{row['seconds_per_generation']:>9.3f} {row['compile_s']:>9.1f}",
-                    flush=True,
-                )
+            counts = (args.devices or [None]) if backend == "mjx" else [None]
+            for devices in counts:
+                for pop in pops:
+                    height = min(args.height, task.max_box_height)
+                    row = measure(task, backend, pop, args.repeats, args.num_points, height, devices)
+                    rows.append(row)
+                    print(
+                        f"{row['task']:<18} {row['backend']:<7} {row['devices']:>3} {pop:>6} "
+                        f"{row['steps_per_s']:>12.4g} {row['seconds_per_generation']:>9.3f} {row['compile_s']:>9.1f}",
+                        flush=True,
+                    )
+    add_scaling(rows)
     args.out.parent.mkdir(parents=True, exist_ok=True)
     result = {
         "machine": machine_info(),

@@ -28,8 +28,15 @@ PRESETS = {
         "sigma": 0.3,
         "num_points": 20,
     },
-    # A real but small run: three stages, about 3 minutes on a 2-core CPU.
-    "quick": {"generations": 12, "population": 32, "stages": 3, "sigma": 0.3, "num_points": 20},
+    # A real but small run, every stage attempted: about 3 minutes on a 2-core CPU (native backend).
+    "quick": {
+        "generations": 30,
+        "population": 32,
+        "stages": 3,
+        "sigma": 0.3,
+        "num_points": 20,
+        "continue_on_failure": True,
+    },
 }
 
 
@@ -94,7 +101,7 @@ def resolve_config(args, task, mc):
         "strategy": args.strategy,
         "seed": args.seed,
         "backend": resolved_backend,
-        "continue_on_failure": args.continue_on_failure,
+        "continue_on_failure": args.continue_on_failure or preset.get("continue_on_failure", False),
         "checkpoint_every": args.checkpoint_every,
     }
     if fields["heights"] is not None and args.stages is None:

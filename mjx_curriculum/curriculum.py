@@ -35,6 +35,7 @@ import numpy as np
 
 from mjx_curriculum import checkpoint as ckpt_lib
 from mjx_curriculum import fitness as fitness_lib
+from mjx_curriculum import sharding
 from mjx_curriculum import tasks as tasks_lib
 from mjx_curriculum.tasks import EnvParams, Task
 
@@ -357,10 +358,13 @@ class _Search:
         pop, (n, a) = self.population, self.knot_shape
         report = functools.partial(_report, self.run, self.total)
 
+        mesh = self.fitness._active_mesh()
+
         def generation(carry, i):
             key, k_ask, k_tell = jax.random.split(carry["key"], 3)
             x, state = self.strategy.ask(k_ask, carry["es"], self.params)
-            utility = self.fitness(x.reshape(pop, n, a), env)
+            x = sharding.replicate(x, mesh)
+            utility = sharding.replicate(self.fitness(x.reshape(pop, n, a), env), mesh)
             new_state, _ = self.strategy.tell(k_tell, x, -utility, state, self.params)
             best = jnp.argmax(utility)
             improved = utility[best] > carry["best_utility"]
@@ -431,10 +435,11 @@ def _run(
     stop_on_failure: bool,
     checkpoint_dir: str | Path | None,
     progress: Callable[[Progress], None] | None,
+    mesh: Any = None,
 ) -> CurriculumResult:
     t0 = time.perf_counter()
     fitness = fitness_lib.make_fitness(
-        task, config.num_points, config.backend, options=config.fitness_options
+        task, config.num_points, config.backend, options=config.fitness_options, mesh=mesh
     )
     search = _Search(task, config, fitness, run, generations)
     chunk = min(config.checkpoint_every or generations, generations)
@@ -610,6 +615,7 @@ def run_curriculum(
     *,
     checkpoint_dir: str | Path | None = None,
     progress: Callable[[Progress], None] | None = None,
+    mesh: Any = None,
 ) -> CurriculumResult:
     """Solve the curriculum stage by stage (see the module docstring).
 
@@ -619,6 +625,8 @@ def run_curriculum(
       checkpoint_dir: if given, checkpoints go there and a run started again
         with the same config resumes from the latest one.
       progress: called on the host once per generation with a :class:`Progress`.
+      mesh: a ``jax.sharding.Mesh`` with a ``"pop"`` axis for the MJX population
+        (default: every device when there are several); see ``make_fitness``.
     """
     task = tasks_lib.get(task) if isinstance(task, str) else task
     config = config or CurriculumConfig()
@@ -632,6 +640,7 @@ def run_curriculum(
         not config.continue_on_failure,
         checkpoint_dir,
         progress,
+        mesh,
     )
 
 
@@ -641,6 +650,7 @@ def run_baseline(
     *,
     checkpoint_dir: str | Path | None = None,
     progress: Callable[[Progress], None] | None = None,
+    mesh: Any = None,
 ) -> CurriculumResult:
     """Direct search on the target environment with the curriculum's whole budget.
 
@@ -651,5 +661,13 @@ def run_baseline(
     config = config or CurriculumConfig()
     envs = config.stage_envs(task)
     return _run(
-        task, config, "baseline", [envs[-1]], config.generations * len(envs), False, checkpoint_dir, progress
+        task,
+        config,
+        "baseline",
+        [envs[-1]],
+        config.generations * len(envs),
+        False,
+        checkpoint_dir,
+        progress,
+        mesh,
     )

@@ -27,9 +27,10 @@ from typing import Literal, NamedTuple
 import jax
 import jax.numpy as jnp
 import numpy as np
+from jax.sharding import Mesh
 from mujoco import mjx
 
-from mjx_curriculum import _native, rbf
+from mjx_curriculum import _native, rbf, sharding
 from mjx_curriculum import tasks as tasks_lib
 from mjx_curriculum.tasks import EnvParams, Task
 
@@ -132,7 +133,10 @@ class Fitness:
       options: the :class:`FitnessOptions`.
     """
 
-    def __init__(self, task: Task, basis: rbf.RBFBasis, backend: str, options: FitnessOptions):
+    def __init__(
+        self, task: Task, basis: rbf.RBFBasis, backend: str, options: FitnessOptions, mesh: Mesh | None = None
+    ):
+        self.mesh = None if mesh is None else sharding.check_mesh(mesh)
         if options.iterations is not None or options.ls_iterations is not None:
             task = tasks_lib.with_solver(task, options.iterations, options.ls_iterations)
         self.task = task
@@ -190,6 +194,10 @@ class Fitness:
         self.task.check_env(env)
         if not (isinstance(stride, int) and stride >= 1):
             raise ValueError(f"stride must be an integer >= 1, got {stride!r}")
+        mesh = self._active_mesh()
+        if mesh is not None:
+            knots, pop = sharding.pad_population(knots, mesh.shape[sharding.POP_AXIS])
+            knots = sharding.shard_population(knots, mesh)
         # Non-finite knots make a member diverged on both backends (C MuJoCo would
         # otherwise zero a bad ctrl and carry on); its controls become the home pose.
         bad_knots = ~jnp.all(jnp.isfinite(knots), axis=(1, 2))
@@ -201,7 +209,18 @@ class Fitness:
         else:
             acc, final_qpos, traj = self._rollout_native(ctrl, env, trajectory, stride)
         acc = acc._replace(bad=acc.bad | bad_knots)
-        return self._finish(acc, final_qpos, traj)
+        metrics = self._finish(acc, final_qpos, traj)
+        if mesh is not None:
+            metrics = jax.tree.map(lambda x: sharding.shard_population(x, mesh)[:pop], metrics)
+        return metrics
+
+    def _active_mesh(self) -> Mesh | None:
+        """The mesh the MJX population is sharded over: the given one, else every device if several."""
+        if self.backend != "mjx":
+            return None  # the native rollout runs on host threads
+        if self.mesh is not None:
+            return self.mesh if self.mesh.size > 1 else None
+        return sharding.population_mesh() if jax.device_count() > 1 else None
 
     # ---- internals -------------------------------------------------------------------------
     def _check_knots(self, knots) -> jax.Array:
@@ -340,6 +359,7 @@ def make_fitness(
     *,
     epsilon: float | None = None,
     options: FitnessOptions | None = None,
+    mesh: Mesh | None = None,
     **option_fields,
 ) -> Fitness:
     """Build the population fitness for ``task``.
@@ -353,6 +373,10 @@ def make_fitness(
         is ``fitness.backend``.
       epsilon: RBF kernel width, s; default ``T / N``.
       options: a :class:`FitnessOptions`; or give its fields as keywords.
+      mesh: a ``jax.sharding.Mesh`` with an axis ``"pop"`` over which the MJX
+        population is sharded; default ``None``: every device when there are
+        several, the one-device path otherwise. Populations that do not divide
+        by the device count are padded (the padding never reaches the output).
 
     Returns:
       A :class:`Fitness`.
@@ -372,4 +396,4 @@ def make_fitness(
     if backend == "auto":
         backend = default_backend()
     basis = rbf.make_basis(num_points, task.duration, task.control_dt, epsilon)
-    return Fitness(task, basis, backend, options)
+    return Fitness(task, basis, backend, options, mesh)

@@ -30,13 +30,18 @@ def run_folder(tmp_path_factory):
 
 
 def test_end_to_end_outputs(run_folder):
+    metrics = json.loads((run_folder / "metrics.json").read_text())
+    # The curriculum's media show its last solved stage, or its last stage when none was solved.
+    stages = metrics["curriculum"]["stages"]
+    solved = [s["index"] for s in stages if s["success"]]
+    shown = solved[-1] if solved else stages[-1]["index"]
     for name in [
         "config.json",
         "metrics.json",
         "best_knots.npz",
         "curves.png",
-        "curriculum_stage0.gif",
-        "curriculum_stage0_filmstrip.png",
+        f"curriculum_stage{shown}.gif",
+        f"curriculum_stage{shown}_filmstrip.png",
         "baseline_stage0.gif",
         "baseline_stage0_filmstrip.png",
     ]:
