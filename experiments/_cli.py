@@ -141,7 +141,6 @@ class _ProgressBar:
         self.bar = None
         self.key = None
         self.t0 = time.perf_counter()
-        self.solved = 0
 
     def __call__(self, p):
         key = (p.run, p.stage)
@@ -157,12 +156,12 @@ class _ProgressBar:
         rate = self.steps * p.generation / max(time.perf_counter() - self.t0, 1e-9)
         if self.bar is not None:
             self.bar.update(1)
-            self.bar.set_postfix(best=f"{p.best_so_far:.2f}", solved=self.solved, steps_s=f"{rate:.3g}")
+            self.bar.set_postfix(best=f"{p.best_so_far:.2f}", solved=p.solved_stages, steps_s=f"{rate:.3g}")
         elif p.generation == p.generations or p.generation % max(1, p.generations // 10) == 0:
             eta = (time.perf_counter() - self.t0) / p.generation * (p.generations - p.generation)
             print(
                 f"[{p.run} stage {p.stage}] gen {p.generation}/{p.generations} best {p.best_so_far:.3f} "
-                f"solved {self.solved} {rate:.3g} env-steps/s eta {eta:.0f}s",
+                f"solved {p.solved_stages} {rate:.3g} env-steps/s eta {eta:.0f}s",
                 file=sys.stderr,
                 flush=True,
             )

@@ -214,6 +214,7 @@ class Progress(NamedTuple):
     best_utility: float
     mean_utility: float
     best_so_far: float
+    solved_stages: int = 0  # stages of this run solved so far
 
 
 @dataclasses.dataclass
@@ -384,6 +385,7 @@ class _Search:
 
 
 _PROGRESS: list[Callable[[Progress], None] | None] = [None]
+_SOLVED = [0]  # host-side count of solved stages, for the progress reports
 
 
 def _report(run, total, stage, generation, best, mean, best_so_far, active) -> None:
@@ -399,6 +401,7 @@ def _report(run, total, stage, generation, best, mean, best_so_far, active) -> N
             best_utility=float(best),
             mean_utility=float(mean),
             best_so_far=float(best_so_far),
+            solved_stages=_SOLVED[0],
         )
     )
 
@@ -490,6 +493,7 @@ def _run(
     stage_results = [_stage_from_json(s) for s in progress_state["stages"]]
 
     _PROGRESS[0] = progress
+    _SOLVED[0] = sum(s.success for s in stage_results)
     env_steps_per_gen = search.population * task.num_steps * task.n_substeps
     with _CompileTimer() as timer:
         try:
@@ -531,6 +535,7 @@ def _run(
                     wall_time=time.perf_counter() - stage_t0,
                 )
                 stage_results.append(result)
+                _SOLVED[0] += int(result.success)
                 progress_state["stages"].append(_stage_to_json(result))
                 if stage == len(envs) - 1 or (stop_on_failure and not result.success):
                     progress_state["done"] = True

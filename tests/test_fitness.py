@@ -202,3 +202,13 @@ def test_every_step_option_and_weights(short_laikago):
     u_base, u_every, u_nj = base(knots), every(knots), no_joints(knots)
     assert bool(jnp.all(u_every < u_base))  # 200 terms instead of ~20
     assert bool(jnp.all(u_nj > u_base))  # dropping a part only shrinks each norm
+
+
+def test_backends_agree_holding_home_for_full_episode(laikago):
+    """A calm motion: the zero knots hold the home pose for the whole 4 s Laikago episode."""
+    knots = jnp.zeros((1, 20, 6))
+    mjx_m = jax.jit(mc.make_fitness(laikago, 20, "mjx").metrics)(knots, 0.4)
+    nat_m = jax.jit(mc.make_fitness(laikago, 20, "native").metrics)(knots, 0.4)
+    np.testing.assert_allclose(mjx_m.final_qpos, nat_m.final_qpos, atol=QPOS_TOL)
+    np.testing.assert_allclose(mjx_m.utility, nat_m.utility, rtol=UTILITY_RTOL)
+    assert abs(float(nat_m.final_position[0, 2]) - 0.48) < 0.05  # still standing after 2000 steps

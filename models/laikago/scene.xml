@@ -6,9 +6,15 @@
   every bound MuJoCo precomputes from it (rbound, aabb) is an upper bound;
   tasks.with_box_height resizes it at run time (top at h, bottom on the floor).
 
-  Solver options (MJX cost is dominated by the constraint solver):
-    Newton, iterations 4, ls_iterations 8, pyramidal cone, dense jacobian.
-    See benchmarks/NOTES.md for what was measured.
+  Solver options (MJX cost is dominated by the constraint solver): Newton, iterations 4,
+  ls_iterations 8, pyramidal cone, dense jacobian, Euler with eulerdamp. Measured with
+  benchmarks/solver_options.py (MJX on the 2-core CPU, population 32, 200 steps of calm random
+  knots; error = largest qpos difference against float64 C MuJoCo at iterations 100):
+    iterations 1, ls 4: 1.76e4 env-steps/s, error 1.1 (wrong motion)
+    iterations 2, ls 4: 1.24e4 env-steps/s, error 2.2e-2
+    iterations 4, ls 8: 6.9e3 env-steps/s,  error 1.2e-6   <- kept
+    iterations 8, ls 8: 6.3e3 env-steps/s,  error 1.2e-6
+  Fewer iterations are faster but change the motion; see benchmarks/NOTES.md.
 -->
 <mujoco model="laikago_jump">
   <include file="laikago.xml"/>
