@@ -18,25 +18,10 @@ import time
 from pathlib import Path
 
 import jax
-import mujoco
 import numpy as np
 
 import mjx_curriculum as mc
-from mjx_curriculum import constants as C
-
-
-def reference(task, ctrl):
-    m = mujoco.MjModel.from_xml_path(str(task.scene))
-    m.opt.iterations, m.opt.ls_iterations = 100, 50
-    d = mujoco.MjData(m)
-    mujoco.mj_resetDataKeyframe(m, d, m.key(C.HOME_KEY).id)
-    out = [d.qpos.copy()]
-    for u in ctrl:
-        d.ctrl[:] = u
-        for _ in range(task.n_substeps):
-            mujoco.mj_step(m, d)
-        out.append(d.qpos.copy())
-    return np.array(out)
+from mjx_curriculum import _native
 
 
 def main(argv=None) -> int:
@@ -66,7 +51,15 @@ def main(argv=None) -> int:
             times.append(time.perf_counter() - t0)
         ctrl = np.asarray(task.action_to_ctrl(mc.decode(fitness.basis, knots[:4])))
         err = max(
-            float(np.max(np.abs(np.asarray(m.trajectory[i]) - reference(task, ctrl[i])))) for i in range(4)
+            float(
+                np.max(
+                    np.abs(
+                        np.asarray(m.trajectory[i])
+                        - _native.mj_step_qpos(task, ctrl[i], iterations=100, ls_iterations=50)
+                    )
+                )
+            )
+            for i in range(4)
         )
         steps = args.population * task.num_steps
         row = {

@@ -65,6 +65,14 @@ def build_parser(task_name: str, description: str) -> argparse.ArgumentParser:
     p.add_argument(
         "--checkpoint-every", type=int, help="generations between checkpoints (default: per stage)"
     )
+    p.add_argument(
+        "--position-weight", type=float, help="utility weight of the torso position error (default 1)"
+    )
+    p.add_argument(
+        "--orientation-weight", type=float, help="utility weight of the orientation error (default 1)"
+    )
+    p.add_argument("--joint-weight", type=float, help="utility weight of the joint-angle error (default 1)")
+    p.add_argument("--sample", help="states in the utility: knots (default, the paper) or every_step")
     p.add_argument("--skip-curriculum", action="store_true", help="run only the baseline")
     p.add_argument("--skip-baseline", action="store_true", help="run only the curriculum")
     p.add_argument("--continue-on-failure", action="store_true", help="go on after a failed stage")
@@ -103,6 +111,7 @@ def resolve_config(args, task, mc):
         "backend": resolved_backend,
         "continue_on_failure": args.continue_on_failure or preset.get("continue_on_failure", False),
         "checkpoint_every": args.checkpoint_every,
+        "fitness_options": _fitness_options(args, mc),
     }
     if fields["heights"] is not None and args.stages is None:
         fields["stages"] = None
@@ -112,6 +121,19 @@ def resolve_config(args, task, mc):
     except ValueError as e:
         _fail(str(e))
     return config
+
+
+def _fitness_options(args, mc):
+    fields = {
+        "position_weight": args.position_weight,
+        "orientation_weight": args.orientation_weight,
+        "joint_weight": args.joint_weight,
+        "sample": args.sample,
+    }
+    try:
+        return mc.FitnessOptions(**{k: v for k, v in fields.items() if v is not None})
+    except ValueError as e:
+        _fail(str(e))
 
 
 def _prepare_out(args, task_name: str) -> Path:
@@ -201,13 +223,7 @@ def main(task_name: str, description: str, argv=None) -> int:
     out = _prepare_out(args, task_name)
     if args.resume:
         saved = json.loads((out / "config.json").read_text())
-        config = mc.CurriculumConfig(
-            **{
-                k: (tuple(v) if isinstance(v, list) else v)
-                for k, v in saved["config"].items()
-                if k not in ("axes", "fitness_options")
-            }
-        )
+        config = mc.CurriculumConfig.from_dict(saved["config"])
         args.skip_curriculum, args.skip_baseline = saved["skip_curriculum"], saved["skip_baseline"]
     else:
         config = resolve_config(args, task, mc)

@@ -113,6 +113,30 @@ def rollout(task: tasks_lib.Task, ctrl: jax.Array, env: tasks_lib.EnvParams) -> 
     return jax.pure_callback(host, out, ctrl.astype(jnp.float32), env_vec, vmap_method="sequential")
 
 
+def mj_step_qpos(
+    task: tasks_lib.Task, ctrl: np.ndarray, iterations: int | None = None, ls_iterations: int | None = None
+) -> np.ndarray:
+    """Reference: a plain float64 ``mj_step`` loop over one control sequence ``(steps, nu)``.
+
+    Returns qpos ``(steps + 1, nq)``, the initial state first. Solver iterations may be
+    overridden (e.g. run to convergence) without touching the task's shared model.
+    """
+    model = _copy_model(task.mj_model)
+    if iterations is not None:
+        model.opt.iterations = iterations
+    if ls_iterations is not None:
+        model.opt.ls_iterations = ls_iterations
+    data = mujoco.MjData(model)
+    mujoco.mj_resetDataKeyframe(model, data, task._ids["key"])
+    out = [data.qpos.copy()]
+    for u in np.asarray(ctrl, np.float64):
+        data.ctrl[:] = u
+        for _ in range(task.n_substeps):
+            mujoco.mj_step(model, data)
+        out.append(data.qpos.copy())
+    return np.array(out)
+
+
 def _shutdown() -> None:
     for runner in _runners.values():
         try:

@@ -203,6 +203,16 @@ class CurriculumConfig:
         d["axes"] = [dataclasses.asdict(a) for a in self.axes]
         return d
 
+    @classmethod
+    def from_dict(cls, d: dict[str, Any]) -> CurriculumConfig:
+        """The inverse of :meth:`to_dict` (e.g. a run folder's ``config.json``)."""
+        d = dict(d)
+        d["axes"] = tuple(EnvAxis(**a) for a in d.get("axes", ()))
+        d["fitness_options"] = fitness_lib.FitnessOptions(**d.get("fitness_options", {}))
+        if d.get("heights") is not None:
+            d["heights"] = tuple(d["heights"])
+        return cls(**d)
+
 
 class Progress(NamedTuple):
     """One generation's report to the host, for progress bars."""

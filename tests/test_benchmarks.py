@@ -62,3 +62,28 @@ def test_time_to_solve_tiny(tmp_path):
     rows = json.loads(out.read_text())["rows"]
     assert {r["run"] for r in rows} == {"curriculum", "baseline"}
     assert all("wall_time_s" in r and "solved" in r for r in rows)
+
+
+def test_solver_options_tiny(tmp_path):
+    from benchmarks import solver_options
+
+    out = tmp_path / "o.json"
+    assert (
+        solver_options.main(
+            [
+                "--task",
+                "half_cheetah_jump",
+                "--population",
+                "4",
+                "--duration",
+                "0.02",
+                "--settings",
+                "4x8",
+                "--out",
+                str(out),
+            ]
+        )
+        == 0
+    )
+    row = json.loads(out.read_text())["rows"][0]
+    assert row["iterations"] == 4 and row["steps_per_s"] > 0 and row["max_qpos_error"] < 1e-3

@@ -233,3 +233,14 @@ def test_checkpoint_of_other_config_is_refused(tmp_path, tiny_task):
     with pytest.raises(mc.checkpoint.CheckpointMismatchError, match="different config"):
         mc.run_curriculum(tiny_task, other, checkpoint_dir=tmp_path / "c")
     assert sorted(p.name for p in (tmp_path / "c").iterdir()) == before
+
+
+def test_config_round_trips_through_json():
+    config = mc.CurriculumConfig(
+        heights=(0.0, 0.1),
+        axes=(mc.EnvAxis("friction_scale", 1.0, 0.5),),
+        fitness_options=mc.FitnessOptions(orientation_weight=3.0),
+        population=8,
+    )
+    again = mc.CurriculumConfig.from_dict(json.loads(json.dumps(config.to_dict())))
+    assert again == config

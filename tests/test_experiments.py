@@ -89,6 +89,8 @@ def test_cheetah_command_runs(tmp_path):
         (["--population", "1"], "population"),
         (["--backend", "cuda"], "unknown backend"),
         (["--generations", "many"], "invalid int value"),
+        (["--orientation-weight", "-1"], "orientation_weight"),
+        (["--sample", "sometimes"], "sample"),
     ],
 )
 def test_bad_input_exits_2_with_one_line(tmp_path, capsys, extra, message):

@@ -2,12 +2,11 @@ import dataclasses
 
 import jax
 import jax.numpy as jnp
-import mujoco
 import numpy as np
 import pytest
 
 import mjx_curriculum as mc
-from mjx_curriculum import constants as C
+from mjx_curriculum import _native
 from mjx_curriculum.fitness import DIVERGED_UTILITY
 
 # Float32 MJX against float64 C MuJoCo over 200 steps (0.4 s) of smooth controls.
@@ -22,16 +21,7 @@ def smooth_knots(key, pop, scale=0.15):
 
 def c_mujoco_qpos(task, ctrl):
     """Reference: mj_step in float64 on one control sequence (steps, nu)."""
-    m = mujoco.MjModel.from_xml_path(str(task.scene))
-    d = mujoco.MjData(m)
-    mujoco.mj_resetDataKeyframe(m, d, m.key(C.HOME_KEY).id)
-    out = [d.qpos.copy()]
-    for u in ctrl:
-        d.ctrl[:] = u
-        for _ in range(task.n_substeps):
-            mujoco.mj_step(m, d)
-        out.append(d.qpos.copy())
-    return np.array(out)
+    return _native.mj_step_qpos(task, ctrl)
 
 
 def test_shapes_and_backend(mjx_fitness):
