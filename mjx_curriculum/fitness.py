@@ -277,7 +277,6 @@ class Fitness:
     def _rollout_mjx(self, ctrl, env, trajectory, stride):
         task = self.task
         model = tasks_lib.with_env(task.mjx_model, env, task)
-        pop = ctrl.shape[0]
         data0 = mjx.make_data(model).replace(
             qpos=jnp.asarray(task.home_qpos, jnp.float32), ctrl=jnp.asarray(task.home_ctrl, jnp.float32)
         )
@@ -303,7 +302,6 @@ class Fitness:
 
         acc0 = jax.tree.map(lambda x: x[0], self._initial_acc(1))
         acc, final_qpos, traj = jax.vmap(member, in_axes=(0, None))(ctrl, acc0)
-        del pop
         if trajectory:
             traj = self._with_initial(traj, stride)
         return acc, final_qpos, traj
