@@ -53,6 +53,7 @@ def main(argv=None) -> int:
     parser.add_argument("--settings", nargs="+", type=parse_setting, default=[(1024, 30)])
     parser.add_argument("--seeds", nargs="+", type=int, default=[0])
     parser.add_argument("--sigma", type=float, default=0.3)
+    parser.add_argument("--sigma-max", type=float, default=None, help="cap on the step size (CMA_ES)")
     parser.add_argument("--backend", default="auto")
     parser.add_argument("--baseline", action="store_true", help="also run direct search with the same budget")
     parser.add_argument("--continue-on-failure", action="store_true")
@@ -82,6 +83,7 @@ def main(argv=None) -> int:
                 generations=gens,
                 population=pop,
                 sigma=args.sigma,
+                sigma_max=args.sigma_max,
                 seed=seed,
                 backend=args.backend,
                 continue_on_failure=args.continue_on_failure,

@@ -26,6 +26,9 @@ PRESETS = {
         "mjx": {"generations": 30, "population": 1024},
         "native": {"generations": 40, "population": 64},
         "sigma": 0.3,
+        # Large populations let CMA-ES's step size run away (benchmarks/NOTES.md, items 5 and 7):
+        # the step size may shrink but never grow past its start.
+        "cap_at_sigma": True,
         "num_points": 20,
     },
     # A real but small run, every stage attempted: about 3 minutes on a 2-core CPU (native backend).
@@ -58,6 +61,7 @@ def build_parser(task_name: str, description: str) -> argparse.ArgumentParser:
     p.add_argument("--generations", type=int, help="CMA-ES generations per stage K")
     p.add_argument("--population", type=int, help="members per generation (>= 2)")
     p.add_argument("--sigma", type=float, help="initial step size at each stage start, knot units")
+    p.add_argument("--sigma-max", type=float, help="upper bound on the step size (CMA_ES, Sep_CMA_ES)")
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--backend", default="auto", help="auto, mjx or native")
     p.add_argument("--strategy", default="CMA_ES", help="CMA_ES, Sep_CMA_ES or SNES")
@@ -106,6 +110,7 @@ def resolve_config(args, task, mc):
         "population": args.population if args.population is not None else preset["population"],
         "sigma": args.sigma if args.sigma is not None else preset["sigma"],
         "num_points": args.num_points if args.num_points is not None else preset["num_points"],
+        "sigma_max": args.sigma_max,
         "strategy": args.strategy,
         "seed": args.seed,
         "backend": resolved_backend,
@@ -113,6 +118,8 @@ def resolve_config(args, task, mc):
         "checkpoint_every": args.checkpoint_every,
         "fitness_options": _fitness_options(args, mc),
     }
+    if fields["sigma_max"] is None and preset.get("cap_at_sigma"):
+        fields["sigma_max"] = fields["sigma"]
     if fields["heights"] is not None and args.stages is None:
         fields["stages"] = None
     try:

@@ -102,6 +102,8 @@ class CurriculumConfig:
       generations: K, generations per stage (the baseline gets M x K).
       population: members per generation; default CMA-ES's for the dimension.
       sigma: initial step size at every stage start, knot units (rad for the Laikago).
+      sigma_max: upper bound on the step size during the search (the strategy's
+        ``std_max``); default none (evosax's 1e8).
       strategy: ``"CMA_ES"`` (default), ``"Sep_CMA_ES"`` or ``"SNES"``.
       seed: PRNG seed.
       num_points: N, knots per action dimension.
@@ -120,6 +122,7 @@ class CurriculumConfig:
     generations: int = 100
     population: int | None = None
     sigma: float = 0.3
+    sigma_max: float | None = None
     strategy: str = "CMA_ES"
     seed: int = 0
     num_points: int = 20
@@ -157,6 +160,12 @@ class CurriculumConfig:
             raise ValueError(f"population must be an integer >= 2, got {self.population!r}")
         if not (math.isfinite(self.sigma) and self.sigma > 0):
             raise ValueError(f"sigma must be > 0, got {self.sigma}")
+        if self.sigma_max is not None and not (
+            math.isfinite(self.sigma_max) and self.sigma_max >= self.sigma
+        ):
+            raise ValueError(f"sigma_max must be >= sigma ({self.sigma}), got {self.sigma_max}")
+        if self.sigma_max is not None and self.strategy == "SNES":
+            raise ValueError("sigma_max is supported by CMA_ES and Sep_CMA_ES, not SNES")
         if self.strategy not in STRATEGIES:
             raise ValueError(f"unknown strategy {self.strategy!r}; valid: {', '.join(STRATEGIES)}")
         if not isinstance(self.num_points, int) or self.num_points < 2:
@@ -240,6 +249,7 @@ class StageResult:
     initial_knots: np.ndarray
     best_per_generation: np.ndarray
     mean_per_generation: np.ndarray
+    sigma_per_generation: np.ndarray  # the strategy's step size after each generation (mean over dims)
     initial_utility: float
     final_position: list[float]
     goal_distance: float
@@ -318,6 +328,7 @@ class CurriculumResult:
             out[f"stage{s.index}_initial_knots"] = s.initial_knots
             out[f"stage{s.index}_best_per_generation"] = s.best_per_generation
             out[f"stage{s.index}_mean_per_generation"] = s.mean_per_generation
+            out[f"stage{s.index}_sigma_per_generation"] = s.sigma_per_generation
         return out
 
 
@@ -338,6 +349,8 @@ class _Search:
         template = jnp.zeros(self.knot_shape[0] * self.knot_shape[1], jnp.float32)
         self.strategy = STRATEGIES[config.strategy](population_size=self.population, solution=template)
         self.params = self.strategy.default_params.replace(std_init=jnp.asarray(config.sigma, jnp.float32))
+        if config.sigma_max is not None:
+            self.params = self.params.replace(std_max=config.sigma_max)
         self.start = jax.jit(self._start)
         self.advance = jax.jit(self._advance, static_argnames=("chunk",))
         self.evaluate = jax.jit(fitness.metrics)
@@ -387,7 +400,7 @@ class _Search:
             }
             is_active = i < active
             carry = jax.tree.map(lambda u, v: jnp.where(is_active, u, v), new, carry)
-            stats = (utility[best], jnp.mean(utility))
+            stats = (utility[best], jnp.mean(utility), jnp.mean(carry["es"].std))
             jax.debug.callback(report, stage, start + i, stats[0], stats[1], carry["best_utility"], is_active)
             return carry, stats
 
@@ -485,6 +498,7 @@ def _run(
         "generation": 0,
         "stages": [],
         "best": [],
+        "sigma": [],
         "mean": [],
         "done": False,
         "wall_time": 0.0,
@@ -514,11 +528,12 @@ def _run(
                 while progress_state["generation"] < generations:
                     gen = progress_state["generation"]
                     active = min(chunk, generations - gen)
-                    carry, (best, mean) = search.advance(
+                    carry, (best, mean, sigma) = search.advance(
                         carry, env, jnp.int32(stage), jnp.int32(gen), jnp.int32(active), chunk=chunk
                     )
                     progress_state["best"] += np.asarray(best)[:active].tolist()
                     progress_state["mean"] += np.asarray(mean)[:active].tolist()
+                    progress_state["sigma"] += np.asarray(sigma)[:active].tolist()
                     progress_state["generation"] = gen + active
                     if checkpointer is not None and progress_state["generation"] < generations:
                         _save(checkpointer, carry, progress_state, timer, t0)
@@ -536,6 +551,7 @@ def _run(
                     ),
                     best_per_generation=np.asarray(progress_state["best"], np.float32),
                     mean_per_generation=np.asarray(progress_state["mean"], np.float32),
+                    sigma_per_generation=np.asarray(progress_state["sigma"], np.float32),
                     initial_utility=float(progress_state["initial_utility"]),
                     final_position=np.asarray(m.final_position[0]).tolist(),
                     goal_distance=float(m.goal_distance[0]),
@@ -556,7 +572,7 @@ def _run(
                     progress_state["initial_utility"] = utility_of(warm, envs[next_stage])
                     progress_state["initial_knots"] = best_knots.reshape(-1).tolist()
                     carry = fresh_carry(next_stage, warm, carry["es"], progress_state["initial_utility"])
-                    progress_state.update(stage=next_stage, generation=0, best=[], mean=[])
+                    progress_state.update(stage=next_stage, generation=0, best=[], mean=[], sigma=[])
                 if checkpointer is not None:
                     _save(checkpointer, carry, progress_state, timer, t0)
         finally:
@@ -600,6 +616,7 @@ def _stage_to_json(s: StageResult) -> dict[str, Any]:
     d["initial_knots"] = s.initial_knots.tolist()
     d["best_per_generation"] = s.best_per_generation.tolist()
     d["mean_per_generation"] = s.mean_per_generation.tolist()
+    d["sigma_per_generation"] = s.sigma_per_generation.tolist()
     return d
 
 
@@ -614,6 +631,7 @@ def _stage_from_json(d: dict[str, Any]) -> StageResult:
         initial_knots=np.asarray(d["initial_knots"], np.float32),
         best_per_generation=np.asarray(d["best_per_generation"], np.float32),
         mean_per_generation=np.asarray(d["mean_per_generation"], np.float32),
+        sigma_per_generation=np.asarray(d["sigma_per_generation"], np.float32),
         initial_utility=d["initial_utility"],
         final_position=d["final_position"],
         goal_distance=d["goal_distance"],

@@ -145,6 +145,8 @@ def test_strategies_by_name(tiny_task, strategy):
         ({"sigma": 0.0}, "sigma"),
         ({"stages": 3, "heights": (0.0, 0.1)}, "stages"),
         ({"backend": "tpu"}, "backend"),
+        ({"sigma_max": 0.1}, "sigma_max"),
+        ({"sigma_max": 1.0, "strategy": "SNES"}, "SNES"),
     ],
 )
 def test_config_validation(kwargs, match):
@@ -244,3 +246,12 @@ def test_config_round_trips_through_json():
     )
     again = mc.CurriculumConfig.from_dict(json.loads(json.dumps(config.to_dict())))
     assert again == config
+
+
+def test_sigma_history_and_cap(tiny_task):
+    base = dict(TINY, heights=(0.0,), generations=6)
+    free = mc.run_curriculum(tiny_task, mc.CurriculumConfig(**base, sigma=0.3))
+    capped = mc.run_curriculum(tiny_task, mc.CurriculumConfig(**base, sigma=0.3, sigma_max=0.3))
+    assert free.stages[0].sigma_per_generation.shape == (6,)
+    assert np.all(capped.stages[0].sigma_per_generation <= 0.3 + 1e-6)
+    assert np.all(free.stages[0].sigma_per_generation > 0)

@@ -133,3 +133,14 @@ def test_help_explains(capsys):
     assert exc.value.code == 0
     out = capsys.readouterr().out
     assert "--preset" in out and "--resume" in out and "Laikago help text" in out
+
+
+def test_fast_preset_caps_sigma_at_its_start():
+    import mjx_curriculum as mc
+
+    task = mc.tasks.get("laikago_jump")
+    args = _cli.build_parser("laikago_jump", "t").parse_args(["--backend", "native", "--sigma", "0.5"])
+    config = _cli.resolve_config(args, task, mc)
+    assert config.sigma == 0.5 and config.sigma_max == 0.5
+    args = _cli.build_parser("laikago_jump", "t").parse_args(["--preset", "paper", "--backend", "native"])
+    assert _cli.resolve_config(args, task, mc).sigma_max is None
