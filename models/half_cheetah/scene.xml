@@ -11,6 +11,9 @@
 <mujoco model="half_cheetah_jump">
   <include file="half_cheetah.xml"/>
 
+  <!-- Solver options as measured for the Laikago (models/laikago/scene.xml, benchmarks/NOTES.md item 6):
+       iterations 4, ls_iterations 8 is the cheapest setting whose motion matches a converged solve there.
+       Not measured separately on the cheetah. -->
   <option timestep="0.005" iterations="4" ls_iterations="8" solver="Newton"
           cone="pyramidal" jacobian="dense" integrator="Euler">
     <flag eulerdamp="enable"/>
