@@ -91,7 +91,7 @@ def measure(
         "seconds_per_generation": seconds,
         "all_seconds": times,
         "compile_s": compile_s,
-        "peak_bytes": peak_memory(),
+        "peak_bytes": peak_memory() if fitness.backend == "mjx" else None,  # device memory, MJX only
         "device_kind": jax.devices()[0].device_kind
         if fitness.backend == "mjx"
         else f"cpu x{_native.num_threads()}",

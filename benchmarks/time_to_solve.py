@@ -61,6 +61,11 @@ def main(argv=None) -> int:
     parser.add_argument(
         "--duration", type=float, default=None, help="override the episode length, s (tiny CI runs)"
     )
+    parser.add_argument(
+        "--stop-when-solved", action="store_true", help="end each stage once its best member succeeds"
+    )
+    parser.add_argument("--checkpoint-every", type=int, default=None, help="chunk length, generations")
+    parser.add_argument("--orientation-weight", type=float, default=1.0, help="utility weight (default 1)")
     parser.add_argument("--print-every", type=int, default=10)
     parser.add_argument("--checkpoints", type=Path, default=None, help="checkpoint root (resumable)")
     parser.add_argument("--out", type=Path, default=Path("benchmarks/results/time_to_solve.json"))
@@ -76,6 +81,7 @@ def main(argv=None) -> int:
     if args.out.exists():
         rows = json.loads(args.out.read_text()).get("rows", [])
     done = {(r["run"], r["population"], r["generations"], r["seed"]) for r in rows}
+    machine = {"device_kind": jax.devices()[0].device_kind, "jax": jax.__version__}
     for pop, gens in args.settings:
         for seed in args.seeds:
             config = mc.CurriculumConfig(
@@ -87,6 +93,9 @@ def main(argv=None) -> int:
                 seed=seed,
                 backend=args.backend,
                 continue_on_failure=args.continue_on_failure,
+                stop_when_solved=args.stop_when_solved,
+                checkpoint_every=args.checkpoint_every,
+                fitness_options=mc.FitnessOptions(orientation_weight=args.orientation_weight),
             )
             runs = [("curriculum", mc.run_curriculum)] + (
                 [("baseline", mc.run_baseline)] if args.baseline else []
@@ -108,6 +117,7 @@ def main(argv=None) -> int:
                     "task": task.name,
                     "population": pop,
                     "generations": gens,
+                    "generations_run": [s.generations for s in result.stages],
                     "seed": seed,
                     "solved": result.solved,
                     "failed_stage": result.failed_stage,
@@ -133,7 +143,7 @@ def main(argv=None) -> int:
                     flush=True,
                 )
                 args.out.parent.mkdir(parents=True, exist_ok=True)
-                args.out.write_text(json.dumps({"rows": rows}, indent=1))
+                args.out.write_text(json.dumps({"machine": machine, "rows": rows}, indent=1))
     print(f"wrote {args.out}")
     return 0
 

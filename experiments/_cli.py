@@ -21,15 +21,21 @@ os.environ.setdefault("MUJOCO_GL", "egl")
 PRESETS = {
     # The paper: M = 9, K = 1000, N = 20, CMA-ES's default population (18 for 120 parameters).
     "paper": {"generations": 1000, "population": None, "sigma": 0.3, "num_points": 20},
-    # Tentative GPU split (see benchmarks/results/README.md); native: what a CPU host can afford.
+    # Time to solve, measured (benchmarks/results/README.md): on one H100, population 2048 solved the
+    # Laikago's first two stages in 25 and 5 generations; each stage ends once its best member succeeds.
+    # Native: what a CPU host can afford (64 x 150 solved the Laikago's flat stage on 2 cores).
     "fast": {
-        "mjx": {"generations": 30, "population": 1024},
-        "native": {"generations": 40, "population": 64},
+        "mjx": {"generations": 60, "population": 2048, "checkpoint_every": 5},
+        "native": {"generations": 150, "population": 64, "checkpoint_every": 10},
         "sigma": 0.3,
         # Large populations let CMA-ES's step size run away (benchmarks/NOTES.md, items 5 and 7):
         # the step size may shrink but never grow past its start.
         "cap_at_sigma": True,
+        "stop_when_solved": True,
         "num_points": 20,
+        # With the paper's unweighted norm the Laikago's best flat-ground motions topple into the
+        # goal (docs/RESULTS.md); twice the orientation weight keeps it upright.
+        "fitness": {"laikago_jump": {"orientation_weight": 2.0}},
     },
     # A real but small run, every stage attempted: about 3 minutes on a 2-core CPU (native backend).
     "quick": {
@@ -77,9 +83,20 @@ def build_parser(task_name: str, description: str) -> argparse.ArgumentParser:
     )
     p.add_argument("--joint-weight", type=float, help="utility weight of the joint-angle error (default 1)")
     p.add_argument("--sample", help="states in the utility: knots (default, the paper) or every_step")
+    p.add_argument(
+        "--init-from",
+        metavar="FILE.npz:KEY | RUN_DIR",
+        help="start stage 0 at these knots instead of the home pose: an array in an .npz, or a run "
+        "folder's last solved curriculum stage (e.g. to go on to taller boxes with --heights)",
+    )
     p.add_argument("--skip-curriculum", action="store_true", help="run only the baseline")
     p.add_argument("--skip-baseline", action="store_true", help="run only the curriculum")
     p.add_argument("--continue-on-failure", action="store_true", help="go on after a failed stage")
+    p.add_argument(
+        "--stop-when-solved",
+        action="store_true",
+        help="end a stage at the first checkpoint where its best member succeeds (time to solve)",
+    )
     p.add_argument("--no-video", action="store_true", help="skip the GIFs and filmstrips")
     p.add_argument("--duration", type=float, help=argparse.SUPPRESS)  # tests only: shorter episodes
     p.add_argument("--out", type=Path, help="run folder (default runs/<task>-<timestamp>/)")
@@ -115,8 +132,11 @@ def resolve_config(args, task, mc):
         "seed": args.seed,
         "backend": resolved_backend,
         "continue_on_failure": args.continue_on_failure or preset.get("continue_on_failure", False),
-        "checkpoint_every": args.checkpoint_every,
-        "fitness_options": _fitness_options(args, mc),
+        "stop_when_solved": args.stop_when_solved or preset.get("stop_when_solved", False),
+        "checkpoint_every": args.checkpoint_every
+        if args.checkpoint_every is not None
+        else preset.get("checkpoint_every"),
+        "fitness_options": _fitness_options(args, mc, preset.get("fitness", {}).get(task.name, {})),
     }
     if fields["sigma_max"] is None and preset.get("cap_at_sigma"):
         fields["sigma_max"] = fields["sigma"]
@@ -130,15 +150,38 @@ def resolve_config(args, task, mc):
     return config
 
 
-def _fitness_options(args, mc):
-    fields = {
+def _load_initial_knots(spec: str) -> np.ndarray:
+    """Knots from ``FILE.npz:KEY`` or from a run folder's last solved curriculum stage."""
+    path = Path(spec)
+    if path.is_dir():
+        try:
+            stages = json.loads((path / "metrics.json").read_text())["curriculum"]["stages"]
+            solved = [s["index"] for s in stages if s["success"]]
+            if not solved:
+                _fail(f"--init-from: {path} has no solved curriculum stage")
+            return np.load(path / "best_knots.npz")[f"curriculum_stage{solved[-1]}_best_knots"]
+        except (OSError, KeyError, TypeError, ValueError) as e:
+            _fail(f"--init-from: cannot read a curriculum result in {path}: {e}")
+    file, _, key = spec.rpartition(":")
+    if not file or not key:
+        _fail(f"--init-from must be FILE.npz:KEY or a run folder, got {spec!r}")
+    try:
+        return np.load(file)[key]
+    except (OSError, KeyError, ValueError) as e:
+        _fail(f"--init-from: cannot read {key!r} from {file}: {e}")
+
+
+def _fitness_options(args, mc, defaults):
+    fields = dict(defaults)
+    flags = {
         "position_weight": args.position_weight,
         "orientation_weight": args.orientation_weight,
         "joint_weight": args.joint_weight,
         "sample": args.sample,
     }
+    fields.update({k: v for k, v in flags.items() if v is not None})
     try:
-        return mc.FitnessOptions(**{k: v for k, v in fields.items() if v is not None})
+        return mc.FitnessOptions(**fields)
     except ValueError as e:
         _fail(str(e))
 
@@ -232,8 +275,13 @@ def main(task_name: str, description: str, argv=None) -> int:
         saved = json.loads((out / "config.json").read_text())
         config = mc.CurriculumConfig.from_dict(saved["config"])
         args.skip_curriculum, args.skip_baseline = saved["skip_curriculum"], saved["skip_baseline"]
+        initial = saved.get("initial_knots")
     else:
         config = resolve_config(args, task, mc)
+        initial = _load_initial_knots(args.init_from) if args.init_from else None
+        shape = (config.num_points, task.action_dim)
+        if initial is not None and np.shape(initial) != shape:
+            _fail(f"--init-from knots have shape {np.shape(initial)}, this run needs {shape}")
         saved = {
             "task": task_name,
             "preset": args.preset,
@@ -242,6 +290,7 @@ def main(task_name: str, description: str, argv=None) -> int:
             "skip_baseline": args.skip_baseline,
             "device": jax.devices()[0].device_kind,
             "duration": task.duration,
+            "initial_knots": None if initial is None else np.asarray(initial).tolist(),
         }
         (out / "config.json").write_text(json.dumps(saved, indent=2))
     population = config.resolved_population(task)
@@ -252,13 +301,23 @@ def main(task_name: str, description: str, argv=None) -> int:
         f"generations/stage {config.generations}, population {population}, sigma {config.sigma}, "
         f"strategy {config.strategy}, N {config.num_points}, seed {config.seed}"
     )
+    fo = config.fitness_options
+    print(
+        f"utility weights: position {fo.position_weight}, orientation {fo.orientation_weight}, "
+        f"joints {fo.joint_weight}; states sampled at {fo.sample}; sigma_max {config.sigma_max}; "
+        f"stop when solved {config.stop_when_solved}"
+    )
     print(f"output {out}")
     bar = _ProgressBar(population * task.num_steps * task.n_substeps)
     curriculum = baseline = None
     try:
         if not args.skip_curriculum:
             curriculum = mc.run_curriculum(
-                task, config, checkpoint_dir=out / "checkpoints" / "curriculum", progress=bar
+                task,
+                config,
+                checkpoint_dir=out / "checkpoints" / "curriculum",
+                progress=bar,
+                initial_knots=initial,
             )
             bar.close()
         if not args.skip_baseline:

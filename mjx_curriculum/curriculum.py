@@ -113,6 +113,10 @@ class CurriculumConfig:
         (CMA-ES family only) instead of the identity.
       checkpoint_every: generations between checkpoints (and the length of the
         compiled chunk); default K (one chunk per stage).
+      stop_when_solved: end a stage at the first chunk boundary (every
+        ``checkpoint_every`` generations) where its best member is a success,
+        instead of running all K generations; the baseline likewise stops once
+        solved. Measures time to solve; the stage's ``generations`` is what ran.
       fitness_options: a :class:`~mjx_curriculum.fitness.FitnessOptions`.
     """
 
@@ -130,6 +134,7 @@ class CurriculumConfig:
     continue_on_failure: bool = False
     keep_covariance: bool = False
     checkpoint_every: int | None = None
+    stop_when_solved: bool = False
     fitness_options: fitness_lib.FitnessOptions = dataclasses.field(
         default_factory=fitness_lib.FitnessOptions
     )
@@ -462,6 +467,7 @@ def _run(
     checkpoint_dir: str | Path | None,
     progress: Callable[[Progress], None] | None,
     mesh: Any = None,
+    initial_knots: Any = None,
 ) -> CurriculumResult:
     t0 = time.perf_counter()
     fitness = fitness_lib.make_fitness(
@@ -470,11 +476,13 @@ def _run(
     search = _Search(task, config, fitness, run, generations)
     chunk = min(config.checkpoint_every or generations, generations)
     config_dict = dict(config.to_dict(), run=run, task=task.name)
+    start_knots = _initial_knots(initial_knots, search.knot_shape)
+    if initial_knots is not None:  # part of the fingerprint: a resume must start from the same knots
+        config_dict["initial_knots"] = start_knots.tolist()
     checkpointer = None
     if checkpoint_dir is not None:
         checkpointer = ckpt_lib.Checkpointer(Path(checkpoint_dir), ckpt_lib.fingerprint(config_dict))
 
-    dim = search.knot_shape[0] * search.knot_shape[1]
     root = jax.random.PRNGKey(config.seed)
 
     def fresh_carry(stage: int, mean: jax.Array, previous: Any, mean_utility: float) -> dict:
@@ -505,14 +513,14 @@ def _run(
         "compile_time": 0.0,
         "initial_utility": None,
     }
-    zero = jnp.zeros(dim, jnp.float32)
+    zero = jnp.asarray(start_knots.reshape(-1))
     carry = fresh_carry(0, zero, None, -np.inf)
     restored = checkpointer.restore(carry) if checkpointer is not None else None
     if restored is not None:
         carry, progress_state = restored
     else:
         progress_state["initial_utility"] = utility_of(zero, envs[0])
-        progress_state["initial_knots"] = np.zeros(dim).tolist()
+        progress_state["initial_knots"] = start_knots.reshape(-1).tolist()
         carry = fresh_carry(0, zero, None, progress_state["initial_utility"])
     stage_results = [_stage_from_json(s) for s in progress_state["stages"]]
 
@@ -535,6 +543,10 @@ def _run(
                     progress_state["mean"] += np.asarray(mean)[:active].tolist()
                     progress_state["sigma"] += np.asarray(sigma)[:active].tolist()
                     progress_state["generation"] = gen + active
+                    if config.stop_when_solved and progress_state["generation"] < generations:
+                        flat = jnp.reshape(carry["best_x"], (1, *search.knot_shape))
+                        if bool(search.evaluate(flat, env).success[0]):
+                            break
                     if checkpointer is not None and progress_state["generation"] < generations:
                         _save(checkpointer, carry, progress_state, timer, t0)
                 best_knots = np.asarray(carry["best_x"]).reshape(search.knot_shape)
@@ -542,7 +554,7 @@ def _run(
                 result = StageResult(
                     index=stage,
                     env={k: float(getattr(env, k)) for k in ENV_FIELDS},
-                    generations=generations,
+                    generations=progress_state["generation"],
                     best_utility=float(m.utility[0]),
                     success=bool(m.success[0]),
                     best_knots=best_knots,
@@ -593,6 +605,18 @@ def _run(
         compile_time=progress_state["compile_time"] + timer.seconds,
         env_steps=int(sum(s.generations for s in stage_results) * env_steps_per_gen),
     )
+
+
+def _initial_knots(knots: Any, shape: tuple[int, int]) -> np.ndarray:
+    """The first stage's start ``(N, action_dim)``: the given knots, or zeros (the home pose held)."""
+    if knots is None:
+        return np.zeros(shape, np.float32)
+    arr = np.asarray(knots, np.float32)
+    if arr.shape != shape:
+        raise ValueError(f"initial_knots must have shape {shape}, got {arr.shape}")
+    if not np.all(np.isfinite(arr)):
+        raise ValueError("initial_knots must be finite")
+    return arr
 
 
 def _save(checkpointer, carry, progress_state, timer, t0) -> None:
@@ -649,6 +673,7 @@ def run_curriculum(
     checkpoint_dir: str | Path | None = None,
     progress: Callable[[Progress], None] | None = None,
     mesh: Any = None,
+    initial_knots: Any = None,
 ) -> CurriculumResult:
     """Solve the curriculum stage by stage (see the module docstring).
 
@@ -660,6 +685,8 @@ def run_curriculum(
       progress: called on the host once per generation with a :class:`Progress`.
       mesh: a ``jax.sharding.Mesh`` with a ``"pop"`` axis for the MJX population
         (default: every device when there are several); see ``make_fitness``.
+      initial_knots: ``(N, action_dim)`` where stage 0 starts instead of the
+        zero knots, e.g. an earlier run's best, to go on to taller boxes.
     """
     task = tasks_lib.get(task) if isinstance(task, str) else task
     config = config or CurriculumConfig()
@@ -674,6 +701,7 @@ def run_curriculum(
         checkpoint_dir,
         progress,
         mesh,
+        initial_knots,
     )
 
 

@@ -65,6 +65,9 @@ class FitnessOptions:
         backends). ``jax.grad`` through MJX needs ``iterations=1``: MJX's solver
         loop is a ``while_loop`` otherwise, which reverse mode cannot differentiate.
       ls_iterations: override the model's line-search iterations.
+      unroll: physics steps per iteration of the MJX time scan (``lax.scan``'s
+        ``unroll``); changes speed only, never the result's values beyond
+        float rounding.
     """
 
     sample: Literal["knots", "every_step"] = "knots"
@@ -74,6 +77,7 @@ class FitnessOptions:
     max_qvel: float = 200.0
     iterations: int | None = None
     ls_iterations: int | None = None
+    unroll: int = 1
 
     def __post_init__(self):
         if self.sample not in ("knots", "every_step"):
@@ -88,6 +92,8 @@ class FitnessOptions:
             value = getattr(self, name)
             if value is not None and (not isinstance(value, int) or value < 1):
                 raise ValueError(f"{name} must be an integer >= 1 or None, got {value!r}")
+        if not isinstance(self.unroll, int) or self.unroll < 1:
+            raise ValueError(f"unroll must be an integer >= 1, got {self.unroll!r}")
 
 
 class Metrics(NamedTuple):
@@ -297,7 +303,9 @@ class Fitness:
                 acc = self._update(acc, data.qpos, speed, w)
                 return (data, acc), (data.qpos if trajectory else None)
 
-            (data, acc), traj = jax.lax.scan(step, (data0, acc0), (ctrl_seq, weights))
+            (data, acc), traj = jax.lax.scan(
+                step, (data0, acc0), (ctrl_seq, weights), unroll=self.options.unroll
+            )
             return acc, data.qpos, traj
 
         acc0 = jax.tree.map(lambda x: x[0], self._initial_acc(1))

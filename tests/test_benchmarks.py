@@ -1,5 +1,7 @@
 import json
 
+import numpy as np
+
 from benchmarks import throughput, time_to_solve
 
 
@@ -64,26 +66,40 @@ def test_time_to_solve_tiny(tmp_path):
     assert all("wall_time_s" in r and "solved" in r for r in rows)
 
 
-def test_solver_options_tiny(tmp_path):
-    from benchmarks import solver_options
+def test_tuning_tiny(tmp_path):
+    from benchmarks import tuning
 
     out = tmp_path / "o.json"
-    assert (
-        solver_options.main(
-            [
-                "--task",
-                "half_cheetah_jump",
-                "--population",
-                "4",
-                "--duration",
-                "0.02",
-                "--settings",
-                "4x8",
-                "--out",
-                str(out),
-            ]
-        )
-        == 0
+    args = ["--task", "half_cheetah_jump", "--population", "4", "--duration", "0.02"]
+    args += ["--accuracy-duration", "0.05", "--repeats", "1", "--variants", "base", "it2_ls4"]
+    assert tuning.main([*args, "--out", str(out)]) == 0
+    rows = {r["variant"]: r for r in json.loads(out.read_text())["rows"]}
+    assert set(rows) == {"base", "it2_ls4"}
+    assert all(r["steps_per_s"] > 0 for r in rows.values())
+    # The unmodified scene in float32 MJX against converged float64 C: close on 10 calm steps.
+    assert rows["base"]["max_qpos_error"] < 1e-3
+    assert tuning.main(["--variants", "nonsense", "--out", str(out)]) == 2
+
+
+def test_tuning_scene_edits(tmp_path):
+    import mjx_curriculum as mc
+    from benchmarks import tuning
+
+    base = mc.tasks.get("laikago_jump")
+    task = tuning.variant_task(base, {"failure_condim": 1, "iterations": 2}, tmp_path)
+    m, m0 = task.mj_model, base.mj_model
+    assert m.opt.iterations == 2 and m0.opt.iterations == 4
+    for name in ("FR_knee", "trunk_collision"):
+        assert m.geom(name).condim == 1 and m0.geom(name).condim == 3
+    assert m.geom("FR_foot").condim == 3
+    # Everything else the same model (MjSpec.to_xml keeps 6 significant digits).
+    np.testing.assert_allclose(m.body_mass, m0.body_mass, rtol=1e-6)
+    np.testing.assert_allclose(m.jnt_range, m0.jnt_range, atol=1e-5)
+    np.testing.assert_allclose(task.home_qpos, base.home_qpos)
+    assert (m.opt.integrator, m.opt.cone, m.opt.jacobian, m.opt.enableflags, m.opt.disableflags) == (
+        m0.opt.integrator,
+        m0.opt.cone,
+        m0.opt.jacobian,
+        m0.opt.enableflags,
+        m0.opt.disableflags,
     )
-    row = json.loads(out.read_text())["rows"][0]
-    assert row["iterations"] == 4 and row["steps_per_s"] > 0 and row["max_qpos_error"] < 1e-3

@@ -255,3 +255,32 @@ def test_sigma_history_and_cap(tiny_task):
     assert free.stages[0].sigma_per_generation.shape == (6,)
     assert np.all(capped.stages[0].sigma_per_generation <= 0.3 + 1e-6)
     assert np.all(free.stages[0].sigma_per_generation > 0)
+
+
+def test_stop_when_solved(tiny_task):
+    # A success test every state passes: each stage ends at its first chunk boundary.
+    easy = dataclasses.replace(tiny_task, success_radius=1e3, upright_angle=np.pi, clearance=-1e3)
+    config = dict(TINY, generations=6, checkpoint_every=2)
+    quick = mc.run_curriculum(easy, mc.CurriculumConfig(**config, stop_when_solved=True))
+    assert [s.generations for s in quick.stages] == [2, 2, 2] and quick.solved
+    assert all(s.best_per_generation.shape == (2,) for s in quick.stages)
+    assert quick.env_steps == 6 * 8 * easy.num_steps * easy.n_substeps
+    base = mc.run_baseline(easy, mc.CurriculumConfig(**config, stop_when_solved=True))
+    assert [s.generations for s in base.stages] == [2]
+    # Off (the default), every stage runs its K generations.
+    full = mc.run_curriculum(easy, mc.CurriculumConfig(**config))
+    assert [s.generations for s in full.stages] == [6, 6, 6]
+
+
+def test_initial_knots_start_stage_zero(tiny_task, tmp_path):
+    start = np.full((20, 6), 0.05, np.float32)
+    config = mc.CurriculumConfig(**dict(TINY, heights=(0.0,), generations=2))
+    r = mc.run_curriculum(tiny_task, config, initial_knots=start, checkpoint_dir=tmp_path / "a")
+    np.testing.assert_array_equal(r.stages[0].initial_knots, start)
+    fitness = mc.make_fitness(tiny_task, 20, "native")
+    assert r.stages[0].initial_utility == pytest.approx(float(fitness(start[None], 0.0)[0]), abs=1e-5)
+    # The start is part of the checkpoint's fingerprint: the same folder refuses other knots.
+    with pytest.raises(mc.checkpoint.CheckpointMismatchError):
+        mc.run_curriculum(tiny_task, config, initial_knots=start * 2, checkpoint_dir=tmp_path / "a")
+    with pytest.raises(ValueError, match="initial_knots must have shape"):
+        mc.run_curriculum(tiny_task, config, initial_knots=np.zeros((19, 6)))

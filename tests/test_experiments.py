@@ -144,3 +144,58 @@ def test_fast_preset_caps_sigma_at_its_start():
     assert config.sigma == 0.5 and config.sigma_max == 0.5
     args = _cli.build_parser("laikago_jump", "t").parse_args(["--preset", "paper", "--backend", "native"])
     assert _cli.resolve_config(args, task, mc).sigma_max is None
+
+
+def test_fast_preset_per_backend_and_task_options():
+    import mjx_curriculum as mc
+
+    parse = _cli.build_parser("laikago_jump", "t").parse_args
+    laikago, cheetah = mc.tasks.get("laikago_jump"), mc.tasks.get("half_cheetah_jump")
+    gpu = _cli.resolve_config(parse(["--backend", "mjx"]), laikago, mc)
+    assert (gpu.population, gpu.generations, gpu.checkpoint_every) == (2048, 60, 5)
+    assert gpu.stop_when_solved and gpu.fitness_options.orientation_weight == 2.0
+    cpu = _cli.resolve_config(parse(["--backend", "native"]), cheetah, mc)
+    assert (cpu.population, cpu.generations) == (64, 150)
+    assert cpu.fitness_options.orientation_weight == 1.0  # the Laikago's weight is its own
+    # A flag beats the preset; the paper preset keeps the paper's utility and runs every generation.
+    flagged = _cli.resolve_config(parse(["--backend", "mjx", "--orientation-weight", "3"]), laikago, mc)
+    assert flagged.fitness_options.orientation_weight == 3.0
+    paper = _cli.resolve_config(parse(["--preset", "paper", "--backend", "mjx"]), laikago, mc)
+    assert paper.fitness_options == mc.FitnessOptions() and not paper.stop_when_solved
+
+
+def test_init_from_run_folder_and_npz(run_folder, tmp_path, capsys):
+    metrics = json.loads((run_folder / "metrics.json").read_text())
+    args = [*FAST, "--no-video", "--skip-baseline", "--stages", "1"]
+    np.savez(tmp_path / "k.npz", start=np.full((20, 6), 0.02, np.float32))
+    out = tmp_path / "from_npz"
+    assert (
+        _cli.main(
+            "laikago_jump", "test", [*args, "--init-from", f"{tmp_path / 'k.npz'}:start", "--out", str(out)]
+        )
+        == 0
+    )
+    stage0 = np.load(out / "best_knots.npz")["curriculum_stage0_initial_knots"]
+    np.testing.assert_array_equal(stage0, np.full((20, 6), 0.02, np.float32))
+    assert json.loads((out / "config.json").read_text())["initial_knots"][0][0] == pytest.approx(0.02)
+    # Two stages of eight members cannot solve the jump: a folder without a solved stage is refused.
+    assert not any(s["success"] for s in metrics["curriculum"]["stages"])
+    with pytest.raises(SystemExit) as exc:
+        _cli.main(
+            "laikago_jump", "test", [*args, "--init-from", str(run_folder), "--out", str(tmp_path / "d")]
+        )
+    assert exc.value.code == 2 and "no solved curriculum stage" in capsys.readouterr().err
+    # With a solved stage, its best knots are the start.
+    solved_run = tmp_path / "solved_run"
+    solved_run.mkdir()
+    metrics["curriculum"]["stages"][0]["success"] = True
+    (solved_run / "metrics.json").write_text(json.dumps(metrics))
+    (solved_run / "best_knots.npz").write_bytes((run_folder / "best_knots.npz").read_bytes())
+    np.testing.assert_array_equal(
+        _cli._load_initial_knots(str(solved_run)),
+        np.load(run_folder / "best_knots.npz")["curriculum_stage0_best_knots"],
+    )
+    for bad in (f"{tmp_path / 'k.npz'}:nokey", "nofile.npz:start", "justtext"):
+        with pytest.raises(SystemExit) as exc:
+            _cli.main("laikago_jump", "test", [*args, "--init-from", bad, "--out", str(tmp_path / "e")])
+        assert exc.value.code == 2

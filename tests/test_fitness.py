@@ -182,6 +182,16 @@ def test_bad_backend_and_options(short_laikago):
         mc.make_fitness(short_laikago, weight=2)
     with pytest.raises(ValueError, match="sample"):
         mc.make_fitness(short_laikago, sample="sometimes")
+    with pytest.raises(ValueError, match="unroll"):
+        mc.make_fitness(short_laikago, unroll=0)
+
+
+def test_unroll_changes_speed_only(short_cheetah):
+    task = dataclasses.replace(short_cheetah, duration=0.1)
+    knots = smooth_knots(jax.random.PRNGKey(4), 3)
+    plain = jax.jit(mc.make_fitness(task, 20, "mjx"))(knots, 0.1)
+    unrolled = jax.jit(mc.make_fitness(task, 20, "mjx", unroll=2))(knots, 0.1)
+    np.testing.assert_allclose(unrolled, plain, rtol=1e-5, atol=1e-5)
 
 
 def test_every_step_option_and_weights(short_laikago):

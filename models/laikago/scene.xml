@@ -7,19 +7,20 @@
   tasks.with_box_height resizes it at run time (top at h, bottom on the floor).
 
   Solver options (MJX cost is dominated by the constraint solver): Newton, iterations 4,
-  ls_iterations 8, pyramidal cone, dense jacobian, Euler with eulerdamp. Measured with
-  benchmarks/solver_options.py (MJX on the 2-core CPU, population 32, 200 steps of calm random
-  knots; error = largest qpos difference against float64 C MuJoCo at iterations 100):
-    iterations 1, ls 4: 1.76e4 env-steps/s, error 1.1 (wrong motion)
-    iterations 2, ls 4: 1.24e4 env-steps/s, error 2.2e-2
-    iterations 4, ls 8: 6.9e3 env-steps/s,  error 1.2e-6   <- kept
-    iterations 8, ls 8: 6.3e3 env-steps/s,  error 1.2e-6
-  Fewer iterations are faster but change the motion; see benchmarks/NOTES.md.
+  ls_iterations 4, pyramidal cone, dense jacobian, Euler with eulerdamp. Measured with
+  benchmarks/tuning.py (error = largest qpos difference over 200 steps of calm random knots
+  against float64 C MuJoCo at iterations 100; benchmarks/NOTES.md items 6 and 8):
+    one H100, MJX, population 4096:
+      iterations 4, ls 8: 1.44M env-steps/s, error 6.1e-5
+      iterations 4, ls 4: 1.74M env-steps/s, error 6.1e-5   <- kept
+      iterations 2, ls 4: 2.52M env-steps/s, error 2.4e-2   (a different motion)
+    2-core CPU, MJX, population 32: iterations 1 moves qpos by 1.1, 2 by 2.2e-2, 4 by 1.2e-6.
+  Fewer solver iterations are faster but change the motion.
 -->
 <mujoco model="laikago_jump">
   <include file="laikago.xml"/>
 
-  <option timestep="0.002" iterations="4" ls_iterations="8" solver="Newton"
+  <option timestep="0.002" iterations="4" ls_iterations="4" solver="Newton"
           cone="pyramidal" jacobian="dense" integrator="Euler">
     <flag eulerdamp="enable"/>
   </option>
