@@ -104,6 +104,9 @@ class CurriculumConfig:
       sigma: initial step size at every stage start, knot units (rad for the Laikago).
       sigma_max: upper bound on the step size during the search (the strategy's
         ``std_max``); default none (evosax's 1e8).
+      sigma_min: lower bound on the step size (``std_min``; CMA_ES and
+        Sep_CMA_ES). A long stagnating run otherwise lets it underflow (seen:
+        1e-38 after 8000 generations, then NaN and every member diverged).
       strategy: ``"CMA_ES"`` (default), ``"Sep_CMA_ES"`` or ``"SNES"``.
       seed: PRNG seed.
       num_points: N, knots per action dimension.
@@ -127,6 +130,7 @@ class CurriculumConfig:
     population: int | None = None
     sigma: float = 0.3
     sigma_max: float | None = None
+    sigma_min: float = 1e-6
     strategy: str = "CMA_ES"
     seed: int = 0
     num_points: int = 20
@@ -169,6 +173,8 @@ class CurriculumConfig:
             math.isfinite(self.sigma_max) and self.sigma_max >= self.sigma
         ):
             raise ValueError(f"sigma_max must be >= sigma ({self.sigma}), got {self.sigma_max}")
+        if not (math.isfinite(self.sigma_min) and 0 <= self.sigma_min <= self.sigma):
+            raise ValueError(f"sigma_min must be in [0, sigma ({self.sigma})], got {self.sigma_min}")
         if self.sigma_max is not None and self.strategy == "SNES":
             raise ValueError("sigma_max is supported by CMA_ES and Sep_CMA_ES, not SNES")
         if self.strategy not in STRATEGIES:
@@ -356,6 +362,8 @@ class _Search:
         self.params = self.strategy.default_params.replace(std_init=jnp.asarray(config.sigma, jnp.float32))
         if config.sigma_max is not None:
             self.params = self.params.replace(std_max=config.sigma_max)
+        if hasattr(self.params, "std_min"):
+            self.params = self.params.replace(std_min=config.sigma_min)
         self.start = jax.jit(self._start)
         self.advance = jax.jit(self._advance, static_argnames=("chunk",))
         self.evaluate = jax.jit(fitness.metrics)

@@ -13,6 +13,7 @@ from typing import Any
 import numpy as np
 
 from mjx_curriculum.curriculum import CurriculumResult
+from mjx_curriculum.fitness import DIVERGED_UTILITY
 
 __all__ = ["METRICS_SCHEMA", "plot_curves", "summary_table", "write_metrics"]
 
@@ -130,6 +131,13 @@ def write_metrics(
     return path
 
 
+def _plottable(values: np.ndarray) -> np.ndarray:
+    # A generation whose every member diverged scores DIVERGED_UTILITY (-1e10): a gap, not a cliff
+    # that would flatten every other curve onto the axis.
+    values = np.asarray(values, np.float64)
+    return np.where(values <= DIVERGED_UTILITY / 2, np.nan, values)
+
+
 def plot_curves(
     path: Path, curriculum: CurriculumResult | None, baseline: CurriculumResult | None, title: str = ""
 ) -> Path:
@@ -145,9 +153,10 @@ def plot_curves(
         for s in curriculum.stages:
             gens = np.arange(start, start + len(s.best_per_generation)) + 1
             color = "tab:blue" if s.success else "tab:red"
-            ax.plot(gens, s.best_per_generation, "-", color=color, lw=1.5)
+            best = _plottable(s.best_per_generation)
+            ax.plot(gens, best, "-", color=color, lw=1.5)
             ax.axvline(start + 0.5, color="0.8", lw=0.8, zorder=0)
-            y = np.nanmax(s.best_per_generation) if len(s.best_per_generation) else 0
+            y = np.nanmax(best) if np.any(np.isfinite(best)) else s.best_utility
             ax.text(start + 1, y, f"{s.env['box_height']:.2f} m", fontsize=7, color="0.3", va="bottom")
             start += len(s.best_per_generation)
         ax.plot([], [], "-", color="tab:blue", label="curriculum (stage solved)")
@@ -156,13 +165,15 @@ def plot_curves(
         s = baseline.stages[0]
         ax.plot(
             np.arange(1, len(s.best_per_generation) + 1),
-            s.best_per_generation,
+            _plottable(s.best_per_generation),
             "--",
             color="k",
             lw=1.2,
             label=f"baseline ({s.env['box_height']:.2f} m box{', solved' if s.success else ''})",
         )
-    ax.set_xlabel("generation")
+    runs = [r for r in (curriculum, baseline) if r is not None]
+    gaps = any(np.any(np.isnan(_plottable(st.best_per_generation))) for r in runs for st in r.stages)
+    ax.set_xlabel("generation" + (" (gaps: every member of that generation diverged)" if gaps else ""))
     ax.set_ylabel("best utility  J = -Σ ||x_t - g||")
     ax.set_title(title, fontsize=10)
     ax.grid(alpha=0.3)

@@ -147,6 +147,8 @@ def test_strategies_by_name(tiny_task, strategy):
         ({"backend": "tpu"}, "backend"),
         ({"sigma_max": 0.1}, "sigma_max"),
         ({"sigma_max": 1.0, "strategy": "SNES"}, "SNES"),
+        ({"sigma_min": 0.5}, "sigma_min"),
+        ({"sigma_min": -1e-3}, "sigma_min"),
     ],
 )
 def test_config_validation(kwargs, match):
@@ -255,6 +257,12 @@ def test_sigma_history_and_cap(tiny_task):
     assert free.stages[0].sigma_per_generation.shape == (6,)
     assert np.all(capped.stages[0].sigma_per_generation <= 0.3 + 1e-6)
     assert np.all(free.stages[0].sigma_per_generation > 0)
+    # The floor binds the same way: here free sigma shrinks; held at its start it can neither shrink nor grow.
+    assert free.stages[0].sigma_per_generation[-1] < 0.29
+    pinned = mc.run_curriculum(
+        tiny_task, mc.CurriculumConfig(**base, sigma=0.3, sigma_min=0.3, sigma_max=0.3)
+    )
+    np.testing.assert_allclose(pinned.stages[0].sigma_per_generation, 0.3, rtol=1e-5)
 
 
 def test_stop_when_solved(tiny_task):
