@@ -40,12 +40,12 @@ import mjx_curriculum as mc
 from mjx_curriculum import _native
 from mjx_curriculum import constants as C
 
-# Contacts that a successful jump never makes: knees on the box, trunk on floor or box.
+# Contacts other than the feet: shanks on the box, trunk on floor or box (a clean jump rarely makes them).
 _FAILURE_GEOMS = {
-    "laikago_jump": [f"{leg}_knee" for leg in C.LAIKAGO_LEGS] + ["trunk_collision"],
+    "laikago_jump": [f"{leg}_shank" for leg in C.LAIKAGO_LEGS] + ["trunk_collision"],
 }
 
-# name -> (scene edits, fitness options). Edits: option fields, or "failure_condim" / "no_knees".
+# name -> (scene edits, fitness options). Edits: option fields, or "failure_condim" / "no_shanks".
 VARIANTS: dict[str, tuple[dict, dict]] = {
     "base": ({}, {}),
     "it4_ls8": ({"iterations": 4, "ls_iterations": 8}, {}),
@@ -57,7 +57,7 @@ VARIANTS: dict[str, tuple[dict, dict]] = {
     "cg": ({"solver": mujoco.mjtSolver.mjSOL_CG}, {}),
     "elliptic": ({"cone": mujoco.mjtCone.mjCONE_ELLIPTIC}, {}),
     "failure_condim1": ({"failure_condim": 1}, {}),
-    "no_knees": ({"no_knees": True}, {}),
+    "no_shanks": ({"no_shanks": True}, {}),
     "unroll2": ({}, {"unroll": 2}),
     "unroll4": ({}, {"unroll": 4}),
     "unroll8": ({}, {"unroll": 8}),
@@ -75,10 +75,10 @@ def variant_task(task: mc.Task, edits: dict, folder: Path) -> mc.Task:
         if field == "failure_condim":
             for name in _FAILURE_GEOMS.get(task.name, []):
                 spec.geom(name).condim = value
-        elif field == "no_knees":
+        elif field == "no_shanks":
             for leg in C.LAIKAGO_LEGS:
-                knee = spec.geom(f"{leg}_knee")
-                knee.contype = knee.conaffinity = 0
+                shank = spec.geom(f"{leg}_shank")
+                shank.contype = shank.conaffinity = 0
         else:
             setattr(spec.option, field, value)
     path = folder / f"{task.name}_{abs(hash(tuple(sorted(edits.items()))))}.xml"
@@ -166,7 +166,7 @@ def main(argv=None) -> int:
         folder = Path(tmp)
         for name in args.variants:
             edits, options = VARIANTS[name]
-            if ("failure_condim" in edits or "no_knees" in edits) and args.task not in _FAILURE_GEOMS:
+            if ("failure_condim" in edits or "no_shanks" in edits) and args.task not in _FAILURE_GEOMS:
                 continue
             task = variant_task(base, edits, folder)
             row = {

@@ -22,7 +22,7 @@ PRESETS = {
     # The paper: M = 9, K = 1000, N = 20, CMA-ES's default population (18 for 120 parameters).
     "paper": {"generations": 1000, "population": None, "sigma": 0.3, "num_points": 20},
     # Time to solve, measured (benchmarks/results/README.md): on one H100, population 2048 solved the
-    # Laikago's first two stages in 25 and 5 generations; each stage ends once its best member succeeds.
+    # Laikago's flat stage in 25 generations; each stage ends once its best member succeeds.
     # Native: what a CPU host can afford (64 x 150 solved the Laikago's flat stage on 2 cores).
     "fast": {
         "mjx": {"generations": 60, "population": 2048, "checkpoint_every": 5},

@@ -89,7 +89,7 @@ def test_tuning_scene_edits(tmp_path):
     task = tuning.variant_task(base, {"failure_condim": 1, "iterations": 2}, tmp_path)
     m, m0 = task.mj_model, base.mj_model
     assert m.opt.iterations == 2 and m0.opt.iterations == 4
-    for name in ("FR_knee", "trunk_collision"):
+    for name in ("FR_shank", "trunk_collision"):
         assert m.geom(name).condim == 1 and m0.geom(name).condim == 3
     assert m.geom("FR_foot").condim == 3
     # Everything else the same model (MjSpec.to_xml keeps 6 significant digits).

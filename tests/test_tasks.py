@@ -111,6 +111,52 @@ def test_robot_cannot_pass_through_tall_box(laikago):
     assert near - 0.45 < max_x < far  # it reached the box and did not get through or over
 
 
+def test_whole_lower_leg_collides_with_the_box(laikago):
+    """Every point from knee to foot lies inside a geom the obstacle collides with (no shank clipping)."""
+    m = laikago.mj_model
+    box = m.geom(C.OBSTACLE_GEOM).id
+    d = mujoco.MjData(m)
+    mujoco.mj_resetDataKeyframe(m, d, m.key(C.HOME_KEY).id)
+    mujoco.mj_forward(m, d)
+    for leg in C.LAIKAGO_LEGS:
+        calf = m.body(f"{leg}_calf").id
+        geoms = [
+            g
+            for g in range(m.ngeom)
+            if m.geom_bodyid[g] == calf and (m.geom_contype[g] & m.geom_conaffinity[box])
+        ]
+        knee, foot = d.xpos[calf], d.geom_xpos[m.geom(f"{leg}_foot").id]
+        for s in np.linspace(0.0, 1.0, 26):
+            p = knee + s * (foot - knee)
+            assert any(_inside(m, d, g, p) for g in geoms), f"{leg} lower leg at {s:.2f} not covered"
+
+
+def test_box_contacts_are_stiff(laikago):
+    """Dropped 0.3 m onto the 0.2 m box, no geom sinks 1 cm into it (default soft contacts: 2.1 cm)."""
+    m = mujoco.MjModel.from_xml_path(str(laikago.scene))
+    tasks_lib.apply_env_host(m, tasks_lib.EnvParams(box_height=0.2), laikago)
+    d = mujoco.MjData(m)
+    mujoco.mj_resetDataKeyframe(m, d, m.key(C.HOME_KEY).id)
+    d.qpos[0], d.qpos[2] = 0.45, 0.48 + 0.2 + 0.3
+    box, deepest = m.geom(C.OBSTACLE_GEOM).id, 0.0
+    for _ in range(500):
+        mujoco.mj_step(m, d)
+        for c in d.contact[: d.ncon]:
+            if box in (c.geom1, c.geom2):
+                deepest = min(deepest, c.dist)
+    assert deepest > -0.01, f"a geom sank {-deepest:.3f} m into the box"
+
+
+def _inside(m, d, g, p) -> bool:
+    local = d.geom_xmat[g].reshape(3, 3).T @ (p - d.geom_xpos[g])
+    if m.geom_type[g] == mujoco.mjtGeom.mjGEOM_SPHERE:
+        return bool(np.linalg.norm(local) <= m.geom_size[g, 0])
+    if m.geom_type[g] == mujoco.mjtGeom.mjGEOM_CAPSULE:
+        axis = np.clip(local[2], -m.geom_size[g, 1], m.geom_size[g, 1])
+        return bool(np.linalg.norm(local - np.array([0.0, 0.0, axis])) <= m.geom_size[g, 0])
+    return False
+
+
 def test_action_map_mirrors_left_right(laikago):
     a = jnp.array([0.1, 0.2, -0.3, 0.05, -0.1, 0.2])
     ctrl = np.asarray(laikago.action_to_ctrl(a))

@@ -10,7 +10,9 @@
 
   Collision filtering (contype / conaffinity bits):
     bit 0 (1): floor and obstacle accept it  -> feet, trunk
-    bit 1 (2): only the obstacle accepts it  -> knees
+    bit 1 (2): only the obstacle accepts it  -> shanks (a capsule from the knee to just above
+               the foot, so no lower leg can pass through the box's edge: with knee spheres
+               alone, found solutions swept their shanks up to 5.7 cm into the box)
   The trunk carries both bits, so a failed jump is stopped by the box and a fall by the floor.
   Visual geoms are group 1 with contype = conaffinity = 0: MJX never sees them as pairs.
 -->
@@ -29,8 +31,9 @@
         <geom type="sphere" size="0.0265" contype="1" conaffinity="0" priority="1"
               friction="1.0 0.005 0.0001" rgba="0.1 0.1 0.1 1"/>
       </default>
-      <default class="knee">
-        <geom type="sphere" size="0.03" contype="2" conaffinity="0" group="3" rgba="0.8 0.3 0.3 0.5"/>
+      <default class="shank">
+        <geom type="capsule" fromto="0 0 0 0 0 -0.22" size="0.02" contype="2" conaffinity="0" group="3"
+              rgba="0.8 0.3 0.3 0.5"/>
       </default>
       <default class="hip">
         <joint axis="1 0 0" range="-0.872665 1.047198"/>
@@ -66,7 +69,7 @@
             <inertial pos="0 0 -0.125" mass="0.24" diaginertia="0.001263 0.001263 0.000027"/>
             <joint name="FR_calf" class="calf"/>
             <geom class="visual" type="capsule" fromto="0 0 0 0 0 -0.25" size="0.015"/>
-            <geom name="FR_knee" class="knee"/>
+            <geom name="FR_shank" class="shank"/>
             <geom name="FR_foot" class="foot" pos="0 0 -0.25"/>
           </body>
         </body>
@@ -84,7 +87,7 @@
             <inertial pos="0 0 -0.125" mass="0.24" diaginertia="0.001263 0.001263 0.000027"/>
             <joint name="FL_calf" class="calf"/>
             <geom class="visual" type="capsule" fromto="0 0 0 0 0 -0.25" size="0.015"/>
-            <geom name="FL_knee" class="knee"/>
+            <geom name="FL_shank" class="shank"/>
             <geom name="FL_foot" class="foot" pos="0 0 -0.25"/>
           </body>
         </body>
@@ -102,7 +105,7 @@
             <inertial pos="0 0 -0.125" mass="0.24" diaginertia="0.001263 0.001263 0.000027"/>
             <joint name="RR_calf" class="calf"/>
             <geom class="visual" type="capsule" fromto="0 0 0 0 0 -0.25" size="0.015"/>
-            <geom name="RR_knee" class="knee"/>
+            <geom name="RR_shank" class="shank"/>
             <geom name="RR_foot" class="foot" pos="0 0 -0.25"/>
           </body>
         </body>
@@ -120,7 +123,7 @@
             <inertial pos="0 0 -0.125" mass="0.24" diaginertia="0.001263 0.001263 0.000027"/>
             <joint name="RL_calf" class="calf"/>
             <geom class="visual" type="capsule" fromto="0 0 0 0 0 -0.25" size="0.015"/>
-            <geom name="RL_knee" class="knee"/>
+            <geom name="RL_shank" class="shank"/>
             <geom name="RL_foot" class="foot" pos="0 0 -0.25"/>
           </body>
         </body>

@@ -5,6 +5,9 @@
   The obstacle is written at the tallest height the task allows (0.60 m) so that
   every bound MuJoCo precomputes from it (rbound, aabb) is an upper bound;
   tasks.with_box_height resizes it at run time (top at h, bottom on the floor).
+  Its contacts are stiff (solref 0.005, solimp 0.99-0.999) and win over the robot's (priority 2):
+  with MuJoCo's default soft contacts a strong leg pressed into the box's edge sank up to 7.4 cm
+  into it, which the search exploited; now a 0.3 m drop onto it sinks under 5 mm (tests/test_tasks.py).
 
   Solver options (MJX cost is dominated by the constraint solver): Newton, iterations 4,
   ls_iterations 4, pyramidal cone, dense jacobian, Euler with eulerdamp. Measured with
@@ -44,6 +47,7 @@
           friction="1.0 0.005 0.0001"/>
     <!-- front face at x = 0.40 m, far face at x = 0.90 m; 4 m wide -->
     <geom name="obstacle" type="box" pos="0.65 0 0.30" size="0.25 2.0 0.30" material="obstacle"
+          solref="0.005 1" solimp="0.99 0.999 0.001" priority="2"
           contype="0" conaffinity="3" friction="1.0 0.005 0.0001"/>
     <site name="goal" type="sphere" pos="1.45 0 0.48" size="0.06" rgba="0.1 0.85 0.2 0.6"/>
     <!-- raised side view: sees over the 4 m wide box onto the robot, the box top and the goal -->
