@@ -2,7 +2,7 @@
 
 The curriculum is a list of M environments interpolated from the base task
 (flat ground) to the target (the tallest box). Stage 0 starts an evosax
-strategy at the zero knots (the home pose held); every later stage starts it
+strategy at the zero knots (the home pose held) or at ``initial_knots``; every later stage starts it
 with its mean at the previous stage's best member and sigma reset to
 ``config.sigma`` (``keep_covariance`` carries CMA-ES's covariance over). A stage
 fails when its best member is not a success; the run then stops unless
@@ -521,15 +521,15 @@ def _run(
         "compile_time": 0.0,
         "initial_utility": None,
     }
-    zero = jnp.asarray(start_knots.reshape(-1))
-    carry = fresh_carry(0, zero, None, -np.inf)
+    start = jnp.asarray(start_knots.reshape(-1))
+    carry = fresh_carry(0, start, None, -np.inf)
     restored = checkpointer.restore(carry) if checkpointer is not None else None
     if restored is not None:
         carry, progress_state = restored
     else:
-        progress_state["initial_utility"] = utility_of(zero, envs[0])
+        progress_state["initial_utility"] = utility_of(start, envs[0])
         progress_state["initial_knots"] = start_knots.reshape(-1).tolist()
-        carry = fresh_carry(0, zero, None, progress_state["initial_utility"])
+        carry = fresh_carry(0, start, None, progress_state["initial_utility"])
     stage_results = [_stage_from_json(s) for s in progress_state["stages"]]
 
     _PROGRESS[0] = progress
