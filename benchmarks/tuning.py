@@ -154,12 +154,13 @@ def main(argv=None) -> int:
         "population": args.population,
         "duration": args.duration,
         "accuracy_duration": args.accuracy_duration,
-        "xla_flags": os.environ.get("XLA_FLAGS", ""),
         "jax": jax.__version__,
         "mujoco": mujoco.__version__,
     }
+    xla_flags = os.environ.get("XLA_FLAGS", "")
     args.out.parent.mkdir(parents=True, exist_ok=True)
-    rows = []
+    # Rows accumulate across runs (one process per XLA flag set writes into the same file).
+    rows = json.loads(args.out.read_text()).get("rows", []) if args.out.exists() else []
     print(f"{'variant':<18} {'steps/s':>11} {'compile s':>9} {'max qpos err':>12}")
     with tempfile.TemporaryDirectory() as tmp:
         # MjSpec.to_xml writes the whole model (includes resolved, builtin textures only).
@@ -172,6 +173,7 @@ def main(argv=None) -> int:
             row = {
                 "variant": name,
                 "tag": args.tag,
+                "xla_flags": xla_flags,
                 "edits": {k: int(v) for k, v in edits.items()},
                 **options,
             }

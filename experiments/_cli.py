@@ -275,6 +275,7 @@ def main(task_name: str, description: str, argv=None) -> int:
         saved = json.loads((out / "config.json").read_text())
         config = mc.CurriculumConfig.from_dict(saved["config"])
         args.skip_curriculum, args.skip_baseline = saved["skip_curriculum"], saved["skip_baseline"]
+        args.no_video = args.no_video or saved.get("no_video", False)
         initial = saved.get("initial_knots")
     else:
         config = resolve_config(args, task, mc)
@@ -288,6 +289,7 @@ def main(task_name: str, description: str, argv=None) -> int:
             "config": config.to_dict(),
             "skip_curriculum": args.skip_curriculum,
             "skip_baseline": args.skip_baseline,
+            "no_video": args.no_video,
             "device": jax.devices()[0].device_kind,
             "duration": task.duration,
             "initial_knots": None if initial is None else np.asarray(initial).tolist(),

@@ -114,14 +114,21 @@ def rollout(task: tasks_lib.Task, ctrl: jax.Array, env: tasks_lib.EnvParams) -> 
 
 
 def mj_step_qpos(
-    task: tasks_lib.Task, ctrl: np.ndarray, iterations: int | None = None, ls_iterations: int | None = None
+    task: tasks_lib.Task,
+    ctrl: np.ndarray,
+    iterations: int | None = None,
+    ls_iterations: int | None = None,
+    env: tasks_lib.EnvParams | None = None,
 ) -> np.ndarray:
     """Reference: a plain float64 ``mj_step`` loop over one control sequence ``(steps, nu)``.
 
     Returns qpos ``(steps + 1, nq)``, the initial state first. Solver iterations may be
-    overridden (e.g. run to convergence) without touching the task's shared model.
+    overridden (e.g. run to convergence) without touching the task's shared model; ``env``
+    sets the box height and scales (default: the scene as written, box at its tallest).
     """
     model = _copy_model(task.mj_model)
+    if env is not None:
+        tasks_lib.apply_env_host(model, env, task)
     if iterations is not None:
         model.opt.iterations = iterations
     if ls_iterations is not None:

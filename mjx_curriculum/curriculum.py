@@ -422,12 +422,22 @@ class _Search:
 
 _PROGRESS: list[Callable[[Progress], None] | None] = [None]
 _SOLVED = [0]  # host-side count of solved stages, for the progress reports
+# Ctrl-C that lands inside the progress callback: raised inside XLA it would surface as a runtime
+# error with the chunk half done; instead it is noted and re-raised once the chunk is saved.
+_INTERRUPTED = [False]
 
 
 def _report(run, total, stage, generation, best, mean, best_so_far, active) -> None:
     callback = _PROGRESS[0]
     if callback is None or not bool(active):
         return
+    try:
+        _call_progress(callback, run, total, stage, generation, best, mean, best_so_far)
+    except KeyboardInterrupt:
+        _INTERRUPTED[0] = True
+
+
+def _call_progress(callback, run, total, stage, generation, best, mean, best_so_far) -> None:
     callback(
         Progress(
             run=run,
@@ -533,6 +543,7 @@ def _run(
     stage_results = [_stage_from_json(s) for s in progress_state["stages"]]
 
     _PROGRESS[0] = progress
+    _INTERRUPTED[0] = False
     _SOLVED[0] = sum(s.success for s in stage_results)
     env_steps_per_gen = search.population * task.num_steps * task.n_substeps
     with _CompileTimer() as timer:
@@ -541,6 +552,7 @@ def _run(
                 stage = progress_state["stage"]
                 env = envs[stage]
                 stage_t0 = time.perf_counter()
+                m = None  # the evaluation of the best knots that decides the stage, once made
                 while progress_state["generation"] < generations:
                     gen = progress_state["generation"]
                     active = min(chunk, generations - gen)
@@ -552,13 +564,18 @@ def _run(
                     progress_state["sigma"] += np.asarray(sigma)[:active].tolist()
                     progress_state["generation"] = gen + active
                     if config.stop_when_solved and progress_state["generation"] < generations:
-                        flat = jnp.reshape(carry["best_x"], (1, *search.knot_shape))
-                        if bool(search.evaluate(flat, env).success[0]):
+                        m = search.evaluate(jnp.reshape(carry["best_x"], (1, *search.knot_shape)), env)
+                        if bool(m.success[0]):
                             break
                     if checkpointer is not None and progress_state["generation"] < generations:
                         _save(checkpointer, carry, progress_state, timer, t0)
+                    if _INTERRUPTED[0] and progress_state["generation"] < generations:
+                        raise KeyboardInterrupt  # after the save: the chunk's work is kept
                 best_knots = np.asarray(carry["best_x"]).reshape(search.knot_shape)
-                m = search.evaluate(jnp.asarray(best_knots)[None], env)
+                if m is None or not bool(m.success[0]):
+                    # One evaluation per stage result: repeated rollouts of a chaotic jump on a GPU
+                    # can differ (docs/RESULTS.md), so a second look could contradict the first.
+                    m = search.evaluate(jnp.asarray(best_knots)[None], env)
                 result = StageResult(
                     index=stage,
                     env={k: float(getattr(env, k)) for k in ENV_FIELDS},
@@ -595,6 +612,8 @@ def _run(
                     progress_state.update(stage=next_stage, generation=0, best=[], mean=[], sigma=[])
                 if checkpointer is not None:
                     _save(checkpointer, carry, progress_state, timer, t0)
+                if _INTERRUPTED[0] and not progress_state["done"]:
+                    raise KeyboardInterrupt
         finally:
             _PROGRESS[0] = None
             if checkpointer is not None:

@@ -176,7 +176,9 @@ def decode(basis: RBFBasis, knots: jax.Array) -> jax.Array:
     if not jnp.issubdtype(knots.dtype, jnp.floating):
         raise ValueError(f"knots must be floating point, got dtype {knots.dtype}")
     matrix = basis.matrix.astype(knots.dtype)
-    return jnp.einsum("sn,...na->...sa", matrix, knots)
+    # Full float32 products: a GPU's default (TF32 on an H100) rounds the knots to 10 mantissa bits,
+    # about 1e-3 rad of control error, enough to end a chaotic jump elsewhere than a CPU replay.
+    return jnp.einsum("sn,...na->...sa", matrix, knots, precision=jax.lax.Precision.HIGHEST)
 
 
 def _check_points_and_duration(num_points: int, duration: float) -> None:

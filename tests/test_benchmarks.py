@@ -79,6 +79,33 @@ def test_tuning_tiny(tmp_path):
     # The unmodified scene in float32 MJX against converged float64 C: close on 10 calm steps.
     assert rows["base"]["max_qpos_error"] < 1e-3
     assert tuning.main(["--variants", "nonsense", "--out", str(out)]) == 2
+    # A second run (another XLA flag set, say) adds its rows instead of replacing the file's.
+    again = [*args[: args.index("--variants")], "--variants", "base", "--tag", "again"]
+    assert tuning.main([*again, "--out", str(out)]) == 0
+    tags = [(r["variant"], r["tag"]) for r in json.loads(out.read_text())["rows"]]
+    assert tags == [("base", ""), ("it2_ls4", ""), ("base", "again")]
+
+
+def test_replay_tiny(tmp_path):
+    from benchmarks import replay
+
+    knots = tmp_path / "k.npz"
+    np.savez(knots, k=np.full((20, 6), 0.1, np.float32))
+    out = tmp_path / "r.json"
+    args = ["--task", "half_cheetah_jump", "--knots", f"{knots}:k", "--height", "0.1", "--duration", "0.1"]
+    args += ["--backends", "mjx", "native", "--repeats", "2", "--batch", "3", "--out", str(out)]
+    assert replay.main(args) == 0
+    result = json.loads(out.read_text())
+    for backend in ("mjx", "native"):
+        for context in ("alone", "member_0_of_3"):
+            entry = result["backends"][backend][context]
+            assert len(entry["rows"]) == 2
+            # A CPU is deterministic, and a calm 0.1 s motion does not depend on its batch.
+            assert entry["distinct_outcomes"] == 1
+    alone = result["backends"]["native"]["alone"]["rows"][0]["final_position"]
+    np.testing.assert_allclose(result["float64_mj_step"]["final_position"], alone, atol=1e-3)
+    assert replay.main([*args[:-2], "--batch", "1", "--out", str(out)]) == 2
+    assert replay.main(["--knots", f"{knots}:missing", "--height", "0", "--out", str(out)]) == 2
 
 
 def test_tuning_scene_edits(tmp_path):

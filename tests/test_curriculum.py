@@ -292,3 +292,48 @@ def test_initial_knots_start_stage_zero(tiny_task, tmp_path):
         mc.run_curriculum(tiny_task, config, initial_knots=start * 2, checkpoint_dir=tmp_path / "a")
     with pytest.raises(ValueError, match="initial_knots must have shape"):
         mc.run_curriculum(tiny_task, config, initial_knots=np.zeros((19, 6)))
+
+
+def test_stop_when_solved_reports_the_evaluation_that_stopped(tiny_task, monkeypatch):
+    # On a GPU, rollouts of a chaotic jump can differ from call to call: here every second look at
+    # the same knots in the same environment says "failed". The stage must report the look that
+    # stopped it, not contradict it with another.
+    easy = dataclasses.replace(tiny_task, success_radius=1e3, upright_angle=np.pi, clearance=-1e3)
+
+    class Flaky(cur._Search):
+        def __init__(self, *args, **kwargs):
+            super().__init__(*args, **kwargs)
+            seen, evaluate = {}, self.evaluate
+
+            def flaky(knots, env):
+                m = evaluate(knots, env)
+                key = (np.asarray(knots).tobytes(), float(env.box_height))
+                seen[key] = seen.get(key, 0) + 1
+                return m._replace(success=m.success & (seen[key] % 2 == 1))
+
+            self.evaluate = flaky
+
+    monkeypatch.setattr(cur, "_Search", Flaky)
+    config = mc.CurriculumConfig(**dict(TINY, generations=6, checkpoint_every=2), stop_when_solved=True)
+    result = mc.run_curriculum(easy, config)
+    assert [s.generations for s in result.stages] == [2, 2, 2] and result.solved
+
+
+def test_ctrl_c_in_progress_callback_keeps_the_chunk(tiny_task, tmp_path):
+    config = mc.CurriculumConfig(**dict(TINY, generations=6, checkpoint_every=2))
+
+    def interrupt(p):
+        if (p.stage, p.generation) == (0, 3):
+            raise KeyboardInterrupt  # what Ctrl-C does when it lands inside the callback
+
+    # A KeyboardInterrupt, not a runtime error from inside XLA.
+    with pytest.raises(KeyboardInterrupt):
+        mc.run_curriculum(tiny_task, config, checkpoint_dir=tmp_path / "c", progress=interrupt)
+    seen = []
+    resumed = mc.run_curriculum(tiny_task, config, checkpoint_dir=tmp_path / "c", progress=seen.append)
+    # The chunk that was running (generations 3 and 4) was finished and saved.
+    assert (seen[0].stage, seen[0].generation) == (0, 5)
+    reference = mc.run_curriculum(tiny_task, config)
+    assert [s.generations for s in resumed.stages] == [s.generations for s in reference.stages]
+    for a, b in zip(resumed.stages, reference.stages, strict=True):
+        np.testing.assert_array_equal(a.best_knots, b.best_knots)

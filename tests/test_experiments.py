@@ -77,6 +77,10 @@ def test_cheetah_command_runs(tmp_path):
     metrics = json.loads((out / "metrics.json").read_text())
     jsonschema.validate(metrics, report.METRICS_SCHEMA)
     assert metrics["baseline"] is None
+    # A resume keeps the run's --no-video (a machine without OpenGL must not fail at the end).
+    assert json.loads((out / "config.json").read_text())["no_video"] is True
+    assert _cli.main("half_cheetah_jump", "test", ["--out", str(out), "--resume", "--duration", "0.2"]) == 0
+    assert not list(out.glob("*.gif")) and not list(out.glob("*_filmstrip.png"))
 
 
 @pytest.mark.parametrize(

@@ -111,6 +111,14 @@ def test_batch_vmap_equals_loop():
     np.testing.assert_allclose(vmapped, looped, atol=1e-5)
 
 
+def test_decode_asks_for_full_float32_products():
+    # On a GPU the default matmul precision is TF32 (10 mantissa bits): about 1e-3 rad of control
+    # error, which a chaotic jump amplifies. The CPU cannot show the difference, so check the request.
+    basis = rbf.make_basis(20, 4.0, 0.01)
+    jaxpr = str(jax.make_jaxpr(lambda k: rbf.decode(basis, k))(jnp.zeros((3, 20, 6))))
+    assert "precision=(Precision.HIGHEST, Precision.HIGHEST)" in jaxpr
+
+
 def test_jit_and_grad_finite():
     basis = rbf.make_basis(20, 4.0, 0.01)
     knots = jax.random.normal(jax.random.PRNGKey(2), (20, 6))
