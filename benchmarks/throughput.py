@@ -47,11 +47,25 @@ def machine_info() -> dict:
 
 
 def peak_memory() -> int | None:
+    """The process's device-memory high-water mark so far (it never goes down), bytes."""
     try:
         stats = jax.devices()[0].memory_stats()
     except Exception:
         return None
     return None if not stats else int(stats.get("peak_bytes_in_use", 0))
+
+
+def executable_bytes(compiled) -> int | None:
+    """What one fitness call needs: its arguments, outputs and scratch buffers, bytes (XLA's count)."""
+    try:
+        m = compiled.memory_analysis()
+    except Exception:
+        return None
+    if m is None:
+        return None
+    return int(
+        m.argument_size_in_bytes + m.output_size_in_bytes + m.temp_size_in_bytes - m.alias_size_in_bytes
+    )
 
 
 def measure(
@@ -91,7 +105,10 @@ def measure(
         "seconds_per_generation": seconds,
         "all_seconds": times,
         "compile_s": compile_s,
-        "peak_bytes": peak_memory() if fitness.backend == "mjx" else None,  # device memory, MJX only
+        # Device memory, MJX only: this call's own footprint, and the process's high-water mark
+        # (which also holds every larger population measured before it).
+        "peak_bytes": executable_bytes(compiled) if fitness.backend == "mjx" else None,
+        "process_peak_bytes": peak_memory() if fitness.backend == "mjx" else None,
         "device_kind": jax.devices()[0].device_kind
         if fitness.backend == "mjx"
         else f"cpu x{_native.num_threads()}",

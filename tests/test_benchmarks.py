@@ -130,3 +130,17 @@ def test_tuning_scene_edits(tmp_path):
         m0.opt.enableflags,
         m0.opt.disableflags,
     )
+
+
+def test_executable_bytes_is_per_call_not_the_process_peak():
+    import jax
+    import jax.numpy as jnp
+
+    def f(x):
+        return jnp.cumsum(x * 2.0)
+
+    small = throughput.executable_bytes(jax.jit(f).lower(jnp.zeros(1000)).compile())
+    large = throughput.executable_bytes(jax.jit(f).lower(jnp.zeros(100_000)).compile())
+    # Measured after the large one, the small call still reports its own size.
+    again = throughput.executable_bytes(jax.jit(f).lower(jnp.zeros(1000)).compile())
+    assert small is not None and large > 50 * small and again == small >= 8000
