@@ -614,6 +614,11 @@ def _run(
                     _save(checkpointer, carry, progress_state, timer, t0)
                 if _INTERRUPTED[0] and not progress_state["done"]:
                     raise KeyboardInterrupt
+        except jax.errors.JaxRuntimeError as e:
+            # Ctrl-C inside a host callback (the native rollout, say) reaches here wrapped by XLA.
+            if "KeyboardInterrupt" in str(e):
+                raise KeyboardInterrupt from e
+            raise
         finally:
             _PROGRESS[0] = None
             if checkpointer is not None:

@@ -337,3 +337,25 @@ def test_ctrl_c_in_progress_callback_keeps_the_chunk(tiny_task, tmp_path):
     assert [s.generations for s in resumed.stages] == [s.generations for s in reference.stages]
     for a, b in zip(resumed.stages, reference.stages, strict=True):
         np.testing.assert_array_equal(a.best_knots, b.best_knots)
+
+
+def test_ctrl_c_wrapped_by_xla_is_a_keyboard_interrupt(tiny_task, monkeypatch):
+    # Ctrl-C during a host callback (e.g. the native rollout) comes out of XLA as a runtime error.
+    def search_raising(message):
+        class Raising(cur._Search):
+            def __init__(self, *args, **kwargs):
+                super().__init__(*args, **kwargs)
+
+                def advance(*a, **k):
+                    raise cur.jax.errors.JaxRuntimeError(message)
+
+                self.advance = advance
+
+        return Raising
+
+    monkeypatch.setattr(cur, "_Search", search_raising("INTERNAL: CpuCallback error: KeyboardInterrupt"))
+    with pytest.raises(KeyboardInterrupt):
+        mc.run_curriculum(tiny_task, mc.CurriculumConfig(**TINY))
+    monkeypatch.setattr(cur, "_Search", search_raising("INTERNAL: out of memory"))
+    with pytest.raises(cur.jax.errors.JaxRuntimeError, match="out of memory"):
+        mc.run_curriculum(tiny_task, mc.CurriculumConfig(**TINY))
