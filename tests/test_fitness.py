@@ -45,6 +45,18 @@ def test_mjx_matches_c_mujoco_step_by_step(mjx_fitness, short_laikago):
         assert err < QPOS_TOL, err
 
 
+def test_reference_step_loop_applies_the_environment(mjx_fitness, short_laikago):
+    # The float64 reference follows the same EnvParams as the rollouts: with the motors at a
+    # millionth of their torque the robot sinks; as written it holds itself up.
+    ctrl = np.tile(short_laikago.home_ctrl, (short_laikago.num_steps, 1))
+    weak = _native.mj_step_qpos(short_laikago, ctrl, env=mc.EnvParams(force_scale=1e-6))
+    strong = _native.mj_step_qpos(short_laikago, ctrl, env=mc.EnvParams(box_height=0.1))
+    assert strong[-1, 2] > 0.45 and weak[-1, 2] < strong[-1, 2] - 0.05
+    # And it agrees with the MJX rollout in that environment.
+    m = mjx_fitness[1](jnp.zeros((1, 20, 6)), mc.EnvParams(box_height=0.1))
+    np.testing.assert_allclose(np.asarray(m.trajectory[0]), strong, atol=QPOS_TOL)
+
+
 def test_native_matches_mjx_on_short_horizon(mjx_fitness, native_fitness):
     knots = smooth_knots(jax.random.PRNGKey(2), 3)
     a = mjx_fitness[1](knots, 0.2)
