@@ -9,13 +9,14 @@ control or one contact force can end the jump elsewhere. This measures how
 often the same knots give the same outcome: ``--repeats`` evaluations alone
 (a population of one), ``--repeats`` evaluations as member 0 of a population of
 ``--batch`` (the other members random, as in a search), and one plain float64
-``mj_step`` replay. For each: utility, success and final torso position, and
+``mj_step`` replay (its controls decoded once more, outside ``jit``). For each: utility, success and final torso position, and
 the count of distinct outcomes. Writes JSON; asserts nothing.
 """
 
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import json
 import sys
 import time
@@ -66,9 +67,10 @@ def main(argv=None) -> int:
     except (ValueError, OSError, KeyError) as e:
         print(f"error: {e}", file=sys.stderr)
         return 2
+    if knots.ndim != 2 or knots.shape[1] != task.action_dim:
+        print(f"error: --knots must hold (N, {task.action_dim}) knots, got {knots.shape}", file=sys.stderr)
+        return 2
     if args.duration is not None:
-        import dataclasses
-
         task = dataclasses.replace(task, duration=args.duration)
     options = mc.FitnessOptions(orientation_weight=args.orientation_weight, joint_weight=args.joint_weight)
     rng = np.random.default_rng(0)

@@ -431,25 +431,20 @@ def _report(run, total, stage, generation, best, mean, best_so_far, active) -> N
     callback = _PROGRESS[0]
     if callback is None or not bool(active):
         return
+    progress = Progress(
+        run=run,
+        stage=int(stage),
+        generation=int(generation) + 1,
+        generations=int(total),
+        best_utility=float(best),
+        mean_utility=float(mean),
+        best_so_far=float(best_so_far),
+        solved_stages=_SOLVED[0],
+    )
     try:
-        _call_progress(callback, run, total, stage, generation, best, mean, best_so_far)
+        callback(progress)
     except KeyboardInterrupt:
         _INTERRUPTED[0] = True
-
-
-def _call_progress(callback, run, total, stage, generation, best, mean, best_so_far) -> None:
-    callback(
-        Progress(
-            run=run,
-            stage=int(stage),
-            generation=int(generation) + 1,
-            generations=int(total),
-            best_utility=float(best),
-            mean_utility=float(mean),
-            best_so_far=float(best_so_far),
-            solved_stages=_SOLVED[0],
-        )
-    )
 
 
 class _CompileTimer:

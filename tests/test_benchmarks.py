@@ -106,6 +106,8 @@ def test_replay_tiny(tmp_path):
     np.testing.assert_allclose(result["float64_mj_step"]["final_position"], alone, atol=1e-3)
     assert replay.main([*args[:-2], "--batch", "1", "--out", str(out)]) == 2
     assert replay.main(["--knots", f"{knots}:missing", "--height", "0", "--out", str(out)]) == 2
+    np.savez(knots, k=np.zeros(20, np.float32))
+    assert replay.main(["--knots", f"{knots}:k", "--height", "0", "--out", str(out)]) == 2
 
 
 def test_tuning_scene_edits(tmp_path):
