@@ -177,7 +177,7 @@ def decode(basis: RBFBasis, knots: jax.Array) -> jax.Array:
         raise ValueError(f"knots must be floating point, got dtype {knots.dtype}")
     matrix = basis.matrix.astype(knots.dtype)
     # Full float32 products: a GPU's default (TF32 on an H100) rounds the knots to 10 mantissa bits,
-    # about 1e-3 rad of control error, enough to end a chaotic jump elsewhere than a CPU replay.
+    # control errors of order 1e-3 rad (an estimate), enough to end a chaotic jump elsewhere.
     return jnp.einsum("sn,...na->...sa", matrix, knots, precision=jax.lax.Precision.HIGHEST)
 
 
