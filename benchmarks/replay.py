@@ -110,9 +110,10 @@ def main(argv=None) -> int:
         result["backends"][backend] = entry
     basis = mc.make_basis(knots.shape[0], task.duration, task.control_dt)
     ctrl = np.asarray(task.action_to_ctrl(mc.decode(basis, knots[None])))[0]
-    final = _native.mj_step_qpos(task, ctrl, env=mc.EnvParams(box_height=args.height))[-1]
+    qpos = _native.mj_step_qpos(task, ctrl, env=mc.EnvParams(box_height=args.height))
+    final = qpos[-1]
     c_row = {
-        "success": bool(task.is_success(final)),
+        "success": bool(task.is_success(final, np.min(np.asarray(task.uprightness(qpos))))),
         "final_position": np.round(np.asarray(task.torso_position(final), np.float64), 4).tolist(),
     }
     result["float64_mj_step"] = c_row

@@ -82,6 +82,22 @@ def build_parser(task_name: str, description: str) -> argparse.ArgumentParser:
         "--orientation-weight", type=float, help="utility weight of the orientation error (default 1)"
     )
     p.add_argument("--joint-weight", type=float, help="utility weight of the joint-angle error (default 1)")
+    p.add_argument(
+        "--final-weight",
+        type=float,
+        help="extra weight of the final state's error, in sampled states (default 0: the paper's sum)",
+    )
+    p.add_argument(
+        "--episodes",
+        type=int,
+        help="R: score each member over R perturbed episodes (default 1, the nominal one; "
+        "see --height-noise, --friction-noise, --force-noise)",
+    )
+    p.add_argument("--height-noise", type=float, help="box height perturbation of each episode, +- m")
+    p.add_argument("--friction-noise", type=float, help="relative friction perturbation, +- (e.g. 0.05)")
+    p.add_argument("--force-noise", type=float, help="relative actuator force-limit perturbation, +-")
+    p.add_argument("--robust-score", help="mean (default) or quantile of a member's episode utilities")
+    p.add_argument("--robust-quantile", type=float, help="the quantile for --robust-score quantile (0.25)")
     p.add_argument("--sample", help="states in the utility: knots (default, the paper) or every_step")
     p.add_argument(
         "--init-from",
@@ -177,6 +193,13 @@ def _fitness_options(args, mc, defaults):
         "position_weight": args.position_weight,
         "orientation_weight": args.orientation_weight,
         "joint_weight": args.joint_weight,
+        "final_weight": args.final_weight,
+        "episodes": args.episodes,
+        "height_noise": args.height_noise,
+        "friction_noise": args.friction_noise,
+        "force_noise": args.force_noise,
+        "robust_score": args.robust_score,
+        "robust_quantile": args.robust_quantile,
         "sample": args.sample,
     }
     fields.update({k: v for k, v in flags.items() if v is not None})
@@ -306,11 +329,17 @@ def main(task_name: str, description: str, argv=None) -> int:
     fo = config.fitness_options
     print(
         f"utility weights: position {fo.position_weight}, orientation {fo.orientation_weight}, "
-        f"joints {fo.joint_weight}; states sampled at {fo.sample}; sigma_max {config.sigma_max}; "
+        f"joints {fo.joint_weight}, final state +{fo.final_weight}; states sampled at {fo.sample}; sigma_max {config.sigma_max}; "
         f"stop when solved {config.stop_when_solved}"
     )
+    if fo.episodes > 1 or fo.height_noise or fo.friction_noise or fo.force_noise:
+        print(
+            f"robust: {fo.episodes} episodes per member, box height +-{fo.height_noise} m, friction "
+            f"+-{fo.friction_noise}, force +-{fo.force_noise}; score {fo.robust_score}"
+            + (f" {fo.robust_quantile}" if fo.robust_score == "quantile" else "")
+        )
     print(f"output {out}")
-    bar = _ProgressBar(population * task.num_steps * task.n_substeps)
+    bar = _ProgressBar(population * fo.episodes * task.num_steps * task.n_substeps)
     curriculum = baseline = None
     try:
         if not args.skip_curriculum:

@@ -1,6 +1,6 @@
 """mjx_curriculum: curricular policy search for box jumping with MuJoCo-MJX and CMA-ES."""
 
-from mjx_curriculum import checkpoint, rbf, tasks
+from mjx_curriculum import checkpoint, rbf, robust, tasks
 from mjx_curriculum.curriculum import (
     STRATEGIES,
     CurriculumConfig,
@@ -14,6 +14,7 @@ from mjx_curriculum.curriculum import (
 )
 from mjx_curriculum.fitness import (
     DIVERGED_UTILITY,
+    EpisodeMetrics,
     Fitness,
     FitnessOptions,
     Metrics,
@@ -32,6 +33,7 @@ __all__ = [
     "CurriculumResult",
     "EnvAxis",
     "EnvParams",
+    "EpisodeMetrics",
     "Fitness",
     "FitnessOptions",
     "Metrics",
@@ -47,6 +49,7 @@ __all__ = [
     "make_basis",
     "make_fitness",
     "rbf",
+    "robust",
     "run_baseline",
     "run_curriculum",
     "tasks",

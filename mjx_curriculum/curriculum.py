@@ -35,6 +35,7 @@ import numpy as np
 
 from mjx_curriculum import checkpoint as ckpt_lib
 from mjx_curriculum import fitness as fitness_lib
+from mjx_curriculum import robust as robust_lib
 from mjx_curriculum import sharding
 from mjx_curriculum import tasks as tasks_lib
 from mjx_curriculum.tasks import EnvParams, Task
@@ -268,6 +269,10 @@ class StageResult:
     max_height: float
     diverged: bool
     wall_time: float
+    # Over R perturbed episodes (FitnessOptions.episodes / noise); None for the nominal fitness.
+    robust_utility: float | None = None
+    success_rate: float | None = None
+    min_uprightness: float | None = None  # lowest cos(tilt) of the torso over the episode
 
     def summary(self) -> dict[str, Any]:
         return {
@@ -283,6 +288,9 @@ class StageResult:
             "max_height": self.max_height,
             "diverged": self.diverged,
             "wall_time_s": self.wall_time,
+            "robust_utility": self.robust_utility,
+            "success_rate": self.success_rate,
+            "min_uprightness": self.min_uprightness,
         }
 
 
@@ -367,6 +375,8 @@ class _Search:
         self.start = jax.jit(self._start)
         self.advance = jax.jit(self._advance, static_argnames=("chunk",))
         self.evaluate = jax.jit(fitness.metrics)
+        self.robust = not robust_lib.is_nominal(fitness.options)
+        self.evaluate_episodes = jax.jit(fitness.episode_metrics)
 
     def _start(self, key: jax.Array, mean: jax.Array, covariance: tuple, has_previous: jax.Array) -> Any:
         """A fresh strategy state at ``mean``; with ``keep_covariance``, ``covariance`` = (C, B, D) carries over."""
@@ -389,7 +399,14 @@ class _Search:
         return tuple(jnp.asarray(x, jnp.float32) for x in (state.C, state.B, state.D))
 
     def _advance(
-        self, carry: dict, env: EnvParams, stage: jax.Array, start: jax.Array, active: jax.Array, chunk: int
+        self,
+        carry: dict,
+        env: EnvParams,
+        stage: jax.Array,
+        start: jax.Array,
+        active: jax.Array,
+        episodes_key: jax.Array,
+        chunk: int,
     ):
         """Run ``chunk`` generations; those with index >= ``active`` leave the carry unchanged."""
         pop, (n, a) = self.population, self.knot_shape
@@ -401,7 +418,8 @@ class _Search:
             key, k_ask, k_tell = jax.random.split(carry["key"], 3)
             x, state = self.strategy.ask(k_ask, carry["es"], self.params)
             x = sharding.replicate(x, mesh)
-            utility = sharding.replicate(self.fitness(x.reshape(pop, n, a), env), mesh)
+            # The stage's one draw of perturbed episodes (ignored by the nominal fitness).
+            utility = sharding.replicate(self.fitness(x.reshape(pop, n, a), env, episodes_key), mesh)
             new_state, _ = self.strategy.tell(k_tell, x, -utility, state, self.params)
             best = jnp.argmax(utility)
             improved = utility[best] > carry["best_utility"]
@@ -514,6 +532,18 @@ def _run(
     def utility_of(flat: jax.Array, env: EnvParams) -> float:
         return float(search.evaluate(jnp.reshape(flat, (1, *search.knot_shape)), env).utility[0])
 
+    def episodes_key(stage: int) -> jax.Array:
+        # One draw of perturbed episodes per stage: the search's objective stays fixed within the
+        # stage, so "best so far" compares like with like. The stage's report uses another draw.
+        return jax.random.fold_in(jax.random.PRNGKey(config.seed), 2_000_000 + stage)
+
+    def objective_of(flat: jax.Array, env: EnvParams, stage: int) -> float:
+        """What the search maximises: the nominal utility, or the robust score of the stage's episodes."""
+        if not search.robust:
+            return utility_of(flat, env)
+        knots = jnp.reshape(flat, (1, *search.knot_shape))
+        return float(search.evaluate_episodes(knots, env, episodes_key(stage)).score[0])
+
     progress_state: dict[str, Any] = {
         "stage": 0,
         "generation": 0,
@@ -534,13 +564,13 @@ def _run(
     else:
         progress_state["initial_utility"] = utility_of(start, envs[0])
         progress_state["initial_knots"] = start_knots.reshape(-1).tolist()
-        carry = fresh_carry(0, start, None, progress_state["initial_utility"])
+        carry = fresh_carry(0, start, None, objective_of(start, envs[0], 0))
     stage_results = [_stage_from_json(s) for s in progress_state["stages"]]
 
     _PROGRESS[0] = progress
     _INTERRUPTED[0] = False
     _SOLVED[0] = sum(s.success for s in stage_results)
-    env_steps_per_gen = search.population * task.num_steps * task.n_substeps
+    env_steps_per_gen = search.population * fitness.options.episodes * task.num_steps * task.n_substeps
     with _CompileTimer() as timer:
         try:
             while not progress_state["done"]:
@@ -552,7 +582,13 @@ def _run(
                     gen = progress_state["generation"]
                     active = min(chunk, generations - gen)
                     carry, (best, mean, sigma) = search.advance(
-                        carry, env, jnp.int32(stage), jnp.int32(gen), jnp.int32(active), chunk=chunk
+                        carry,
+                        env,
+                        jnp.int32(stage),
+                        jnp.int32(gen),
+                        jnp.int32(active),
+                        episodes_key(stage),
+                        chunk=chunk,
                     )
                     progress_state["best"] += np.asarray(best)[:active].tolist()
                     progress_state["mean"] += np.asarray(mean)[:active].tolist()
@@ -590,7 +626,9 @@ def _run(
                     uprightness=float(m.uprightness[0]),
                     max_height=float(m.max_height[0]),
                     diverged=bool(m.diverged[0]),
+                    min_uprightness=float(m.min_uprightness[0]),
                     wall_time=time.perf_counter() - stage_t0,
+                    **_episode_summary(search, best_knots, env, config.seed, stage),
                 )
                 stage_results.append(result)
                 _SOLVED[0] += int(result.success)
@@ -603,7 +641,9 @@ def _run(
                     # Utility of the warm start in the new environment: the paper's "drop".
                     progress_state["initial_utility"] = utility_of(warm, envs[next_stage])
                     progress_state["initial_knots"] = best_knots.reshape(-1).tolist()
-                    carry = fresh_carry(next_stage, warm, carry["es"], progress_state["initial_utility"])
+                    carry = fresh_carry(
+                        next_stage, warm, carry["es"], objective_of(warm, envs[next_stage], next_stage)
+                    )
                     progress_state.update(stage=next_stage, generation=0, best=[], mean=[], sigma=[])
                 if checkpointer is not None:
                     _save(checkpointer, carry, progress_state, timer, t0)
@@ -632,6 +672,15 @@ def _run(
         compile_time=progress_state["compile_time"] + timer.seconds,
         env_steps=int(sum(s.generations for s in stage_results) * env_steps_per_gen),
     )
+
+
+def _episode_summary(search: _Search, knots: np.ndarray, env: EnvParams, seed: int, stage: int) -> dict:
+    """The best knots' robust score and success rate over a fixed draw of R perturbed episodes."""
+    if not search.robust:
+        return {}
+    key = jax.random.fold_in(jax.random.PRNGKey(seed), 1_000_000 + stage)  # held out: not the search's draw
+    em = search.evaluate_episodes(jnp.asarray(knots)[None], env, key)
+    return {"robust_utility": float(em.score[0]), "success_rate": float(em.success_rate[0])}
 
 
 def _initial_knots(knots: Any, shape: tuple[int, int]) -> np.ndarray:
@@ -690,6 +739,9 @@ def _stage_from_json(d: dict[str, Any]) -> StageResult:
         max_height=d["max_height"],
         diverged=d["diverged"],
         wall_time=d["wall_time_s"],
+        robust_utility=d.get("robust_utility"),
+        success_rate=d.get("success_rate"),
+        min_uprightness=d.get("min_uprightness"),
     )
 
 

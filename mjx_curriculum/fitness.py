@@ -30,13 +30,14 @@ import numpy as np
 from jax.sharding import Mesh
 from mujoco import mjx
 
-from mjx_curriculum import _native, rbf, sharding
+from mjx_curriculum import _native, rbf, robust, sharding
 from mjx_curriculum import tasks as tasks_lib
 from mjx_curriculum.tasks import EnvParams, Task
 
 __all__ = [
     "COST_CAP",
     "DIVERGED_UTILITY",
+    "EpisodeMetrics",
     "Fitness",
     "FitnessOptions",
     "Metrics",
@@ -60,6 +61,9 @@ class FitnessOptions:
       orientation_weight: weight of the orientation error.
       joint_weight: weight of the joint-angle error. All weights default to 1:
         the plain norm of the paper's state error.
+      final_weight: extra weight of the final state's error, in units of one
+        sampled state (default 0: the paper's plain sum). The success test reads
+        the final state only; a positive weight makes the sum lean the same way.
       max_qvel: a rollout with any |qvel| above this (m/s or rad/s) is diverged.
       iterations: override the model's constraint-solver iterations (both
         backends). ``jax.grad`` through MJX needs ``iterations=1``: MJX's solver
@@ -68,21 +72,36 @@ class FitnessOptions:
       unroll: physics steps per iteration of the MJX time scan (``lax.scan``'s
         ``unroll``); changes speed only, never the result's values beyond
         float rounding.
+      episodes: R, perturbed episodes per member (``mjx_curriculum.robust``);
+        1 with no noise is the paper's single nominal episode.
+      height_noise: box height perturbation, m (uniform in +-this).
+      friction_noise: relative friction perturbation (uniform in +-this, < 1).
+      force_noise: relative actuator force-limit perturbation (uniform in +-this, < 1).
+      robust_score: ``"mean"`` or ``"quantile"`` of a member's R utilities.
+      robust_quantile: the quantile for ``robust_score="quantile"``, in [0, 1]
+        (0 is the worst episode).
     """
 
     sample: Literal["knots", "every_step"] = "knots"
     position_weight: float = 1.0
     orientation_weight: float = 1.0
     joint_weight: float = 1.0
+    final_weight: float = 0.0
     max_qvel: float = 200.0
     iterations: int | None = None
     ls_iterations: int | None = None
     unroll: int = 1
+    episodes: int = 1
+    height_noise: float = 0.0
+    friction_noise: float = 0.0
+    force_noise: float = 0.0
+    robust_score: Literal["mean", "quantile"] = "mean"
+    robust_quantile: float = 0.25
 
     def __post_init__(self):
         if self.sample not in ("knots", "every_step"):
             raise ValueError(f"sample must be 'knots' or 'every_step', got {self.sample!r}")
-        for name in ("position_weight", "orientation_weight", "joint_weight"):
+        for name in ("position_weight", "orientation_weight", "joint_weight", "final_weight"):
             value = getattr(self, name)
             if not (np.isfinite(value) and value >= 0):
                 raise ValueError(f"{name} must be finite and >= 0, got {value}")
@@ -94,6 +113,18 @@ class FitnessOptions:
                 raise ValueError(f"{name} must be an integer >= 1 or None, got {value!r}")
         if not isinstance(self.unroll, int) or self.unroll < 1:
             raise ValueError(f"unroll must be an integer >= 1, got {self.unroll!r}")
+        if not isinstance(self.episodes, int) or self.episodes < 1:
+            raise ValueError(f"episodes must be an integer >= 1, got {self.episodes!r}")
+        if not (np.isfinite(self.height_noise) and self.height_noise >= 0):
+            raise ValueError(f"height_noise must be finite and >= 0, got {self.height_noise}")
+        for name in ("friction_noise", "force_noise"):
+            value = getattr(self, name)
+            if not (np.isfinite(value) and 0 <= value < 1):
+                raise ValueError(f"{name} must be in [0, 1), got {value}")
+        if self.robust_score not in robust.SCORES:
+            raise ValueError(f"robust_score must be one of {robust.SCORES}, got {self.robust_score!r}")
+        if not (np.isfinite(self.robust_quantile) and 0 <= self.robust_quantile <= 1):
+            raise ValueError(f"robust_quantile must be in [0, 1], got {self.robust_quantile}")
 
 
 class Metrics(NamedTuple):
@@ -112,7 +143,25 @@ class Metrics(NamedTuple):
     max_speed: jax.Array
     diverged: jax.Array
     final_qpos: jax.Array
+    min_uprightness: jax.Array
     trajectory: jax.Array | None = None
+
+
+class EpisodeMetrics(NamedTuple):
+    """Each member over R perturbed episodes (``Fitness.episode_metrics``).
+
+    ``score`` ``(pop,)`` is the robust utility the search sees; ``utility``,
+    ``success`` and ``diverged`` are ``(R, pop)``; ``success_rate`` ``(pop,)`` the
+    fraction of episodes that pass the task's test; ``envs`` the R environments
+    (an ``EnvParams`` of ``(R,)`` leaves).
+    """
+
+    score: jax.Array
+    utility: jax.Array
+    success: jax.Array
+    success_rate: jax.Array
+    diverged: jax.Array
+    envs: EnvParams
 
 
 class _Acc(NamedTuple):
@@ -122,6 +171,7 @@ class _Acc(NamedTuple):
     max_height: jax.Array
     max_speed: jax.Array
     bad: jax.Array
+    min_up: jax.Array  # lowest uprightness over the episode
 
 
 def default_backend() -> str:
@@ -155,6 +205,7 @@ class Fitness:
             np.add.at(weights, np.clip(basis.knot_steps, 0, task.num_steps), 1.0)
         else:
             weights[1:] = 1.0
+        weights[-1] += options.final_weight
         self._weights = weights
         self._goal = np.concatenate(
             [np.asarray(task.goal_position), task.goal_orientation, task.home_joints]
@@ -179,13 +230,20 @@ class Fitness:
             f"num_points={self.num_points}, num_steps={self.task.num_steps})"
         )
 
-    def __call__(self, knots: jax.Array, env: EnvParams | float | jax.Array = 0.0) -> jax.Array:
+    def __call__(
+        self, knots: jax.Array, env: EnvParams | float | jax.Array = 0.0, key: jax.Array | None = None
+    ) -> jax.Array:
         """Utility ``(pop,)`` of each member's knots ``(pop, N, action_dim)`` in ``env``.
 
         ``env`` is a box height in m (a scalar, may be traced) or an
-        :class:`~mjx_curriculum.tasks.EnvParams`.
+        :class:`~mjx_curriculum.tasks.EnvParams`. With perturbed episodes
+        (``options.episodes`` > 1 or a noise scale > 0) the utility is the
+        robust score of :meth:`episode_metrics`, drawn from ``key`` (default
+        ``PRNGKey(0)``); the nominal fitness ignores ``key``.
         """
-        return self.metrics(knots, env).utility
+        if robust.is_nominal(self.options):
+            return self.metrics(knots, env).utility
+        return self.episode_metrics(knots, env, key).score
 
     def metrics(
         self,
@@ -194,31 +252,52 @@ class Fitness:
         trajectory: bool = False,
         stride: int = 1,
     ) -> Metrics:
-        """Utility and diagnostics; with ``trajectory=True`` also qpos every ``stride`` steps."""
-        knots = self._check_knots(knots)
+        """Utility and diagnostics of the nominal episode; with ``trajectory=True`` also qpos every ``stride`` steps."""
         env = EnvParams.of(env)
         self.task.check_env(env)
         if not (isinstance(stride, int) and stride >= 1):
             raise ValueError(f"stride must be an integer >= 1, got {stride!r}")
-        mesh = self._active_mesh()
-        if mesh is not None:
-            knots, pop = sharding.pad_population(knots, mesh.shape[sharding.POP_AXIS])
-            knots = sharding.shard_population(knots, mesh)
-        # Non-finite knots make a member diverged on both backends (C MuJoCo would
-        # otherwise zero a bad ctrl and carry on); its controls become the home pose.
-        bad_knots = ~jnp.all(jnp.isfinite(knots), axis=(1, 2))
-        ctrl = self.task.action_to_ctrl(rbf.decode(self.basis, knots))
-        home = jnp.asarray(self.task.home_ctrl, ctrl.dtype)
-        ctrl = jnp.where(bad_knots[:, None, None], home, ctrl)
-        if self.backend == "mjx":
-            acc, final_qpos, traj = self._rollout_mjx(ctrl, env, trajectory, stride)
-        else:
-            acc, final_qpos, traj = self._rollout_native(ctrl, env, trajectory, stride)
-        acc = acc._replace(bad=acc.bad | bad_knots)
-        metrics = self._finish(acc, final_qpos, traj)
+        ctrl, bad_knots, mesh, pop = self._controls(knots)
+        acc, final_qpos, traj = self._rollout(ctrl, env, trajectory, stride)
+        metrics = self._finish(acc._replace(bad=acc.bad | bad_knots), final_qpos, traj)
         if mesh is not None:
             metrics = jax.tree.map(lambda x: sharding.shard_population(x, mesh)[:pop], metrics)
         return metrics
+
+    def episode_metrics(
+        self, knots: jax.Array, env: EnvParams | float | jax.Array = 0.0, key: jax.Array | None = None
+    ) -> EpisodeMetrics:
+        """Every member in the R perturbed environments drawn from ``key`` (``mjx_curriculum.robust``).
+
+        The R episodes run in one call: vmapped on MJX, one C rollout of the
+        population per episode on the native backend.
+        """
+        env = EnvParams.of(env)
+        self.task.check_env(env)
+        key = jax.random.PRNGKey(0) if key is None else key
+        envs = robust.episode_envs(key, env, self.options, self.task.max_box_height)
+        ctrl, bad_knots, mesh, pop = self._controls(knots)
+
+        def episode(e: EnvParams) -> Metrics:
+            acc, final_qpos, _ = self._rollout(ctrl, e, False, 1)
+            return self._finish(acc._replace(bad=acc.bad | bad_knots), final_qpos, None)
+
+        if self.backend == "mjx":
+            per = jax.vmap(episode)(envs)
+        else:  # one host callback per episode, each the whole population on every core
+            runs = [episode(jax.tree.map(lambda x, r=r: x[r], envs)) for r in range(self.options.episodes)]
+            per = jax.tree.map(lambda *xs: jnp.stack(xs), *runs)
+        utility, success, diverged = per.utility, per.success, per.diverged
+        if mesh is not None:
+            utility, success, diverged = (x[:, :pop] for x in (utility, success, diverged))
+        return EpisodeMetrics(
+            score=robust.aggregate(utility, self.options),
+            utility=utility,
+            success=success,
+            success_rate=jnp.mean(success.astype(jnp.float32), axis=0),
+            diverged=diverged,
+            envs=envs,
+        )
 
     def _active_mesh(self) -> Mesh | None:
         """The mesh the MJX population is sharded over: the given one, else every device if several."""
@@ -239,6 +318,26 @@ class Fitness:
         if not jnp.issubdtype(dtype, jnp.floating):
             raise ValueError(f"knots must be a floating-point array, got dtype {dtype}")
         return jnp.asarray(knots, jnp.float32)
+
+    def _controls(self, knots) -> tuple[jax.Array, jax.Array, Mesh | None, int]:
+        """Controls ``(pop', steps, nu)`` (padded to the mesh), the non-finite-knots flag, mesh and pop."""
+        knots = self._check_knots(knots)
+        pop = knots.shape[0]
+        mesh = self._active_mesh()
+        if mesh is not None:
+            knots, pop = sharding.pad_population(knots, mesh.shape[sharding.POP_AXIS])
+            knots = sharding.shard_population(knots, mesh)
+        # Non-finite knots make a member diverged on both backends (C MuJoCo would
+        # otherwise zero a bad ctrl and carry on); its controls become the home pose.
+        bad_knots = ~jnp.all(jnp.isfinite(knots), axis=(1, 2))
+        ctrl = self.task.action_to_ctrl(rbf.decode(self.basis, knots))
+        home = jnp.asarray(self.task.home_ctrl, ctrl.dtype)
+        return jnp.where(bad_knots[:, None, None], home, ctrl), bad_knots, mesh, pop
+
+    def _rollout(self, ctrl, env, trajectory, stride):
+        if self.backend == "mjx":
+            return self._rollout_mjx(ctrl, env, trajectory, stride)
+        return self._rollout_native(ctrl, env, trajectory, stride)
 
     def _state_stats(
         self, qpos: jax.Array, speed: jax.Array
@@ -272,12 +371,19 @@ class Fitness:
             max_height=jnp.maximum(acc.max_height, height),
             max_speed=jnp.maximum(acc.max_speed, speed),
             bad=acc.bad | bad,
+            min_up=jnp.minimum(acc.min_up, jnp.where(bad, 1.0, self.task.uprightness(qpos))),
         )
 
     def _initial_acc(self, batch: int) -> _Acc:
         qpos0 = jnp.asarray(self.task.home_qpos, jnp.float32)
         zero = jnp.zeros((batch,), jnp.float32)
-        acc = _Acc(cost=zero, max_height=zero - jnp.inf, max_speed=zero, bad=jnp.zeros((batch,), bool))
+        acc = _Acc(
+            cost=zero,
+            max_height=zero - jnp.inf,
+            max_speed=zero,
+            bad=jnp.zeros((batch,), bool),
+            min_up=zero + 1.0,
+        )
         return self._update(acc, jnp.broadcast_to(qpos0, (batch, qpos0.size)), zero, self._weights[0])
 
     def _rollout_mjx(self, ctrl, env, trajectory, stride):
@@ -349,11 +455,12 @@ class Fitness:
             final_position=position,
             goal_distance=jnp.where(diverged, jnp.inf, distance),
             uprightness=task.uprightness(safe_qpos),
-            success=task.is_success(safe_qpos) & ~diverged,
+            success=task.is_success(safe_qpos, acc.min_up) & ~diverged,
             max_height=acc.max_height,
             max_speed=acc.max_speed,
             diverged=diverged,
             final_qpos=safe_qpos,
+            min_uprightness=acc.min_up,
             trajectory=traj,
         )
 

@@ -1,4 +1,4 @@
-"""Offscreen pictures of a scene or a rollout (``mujoco.Renderer``, side camera).
+"""Offscreen pictures of a scene or a rollout (``mujoco.Renderer``, the scene's low side camera).
 
 Frames are drawn from qpos trajectories that the scoring backend itself
 produced (``Fitness.metrics(..., trajectory=True)``): open-loop jumps are
@@ -21,9 +21,18 @@ from mjx_curriculum import tasks as tasks_lib
 __all__ = ["filmstrip", "render_frames", "save_gif", "save_still"]
 
 
+# Half-width the pictures draw the obstacle with, m (it is 2 m in the physics, so nothing walks
+# round it). The low side camera would otherwise look at the box's near face, 2 m in front of the
+# robot, which hides the legs below the box top. Found Laikago jumps swing their feet out to
+# |y| = 0.40 m (hip abduction), inside the drawn box.
+DRAWN_OBSTACLE_HALF_WIDTH = 0.55
+
+
 def _model(task: tasks_lib.Task, env: tasks_lib.EnvParams) -> mujoco.MjModel:
     model = copy.copy(task.mj_model)
     tasks_lib.apply_env_host(model, env, task)
+    box = task._ids["box"]
+    model.geom_size[box, 1] = min(model.geom_size[box, 1], DRAWN_OBSTACLE_HALF_WIDTH)
     if float(env.box_height) < C.MIN_BOX_THICKNESS:
         # Flat ground: the sunk slab's top is flush with the floor and would z-fight with it.
         model.geom_rgba[task._ids["box"], 3] = 0.0

@@ -48,6 +48,9 @@ _STAGE = {
         "max_height": {"type": "number"},
         "diverged": {"type": "boolean"},
         "wall_time_s": {"type": "number", "minimum": 0},
+        "robust_utility": {"type": ["number", "null"]},
+        "success_rate": {"type": ["number", "null"], "minimum": 0, "maximum": 1},
+        "min_uprightness": {"type": ["number", "null"], "minimum": -1, "maximum": 1},
     },
 }
 _RUN = {
@@ -185,16 +188,23 @@ def plot_curves(
 
 
 def summary_table(result: CurriculumResult) -> str:
-    """One screen: stage, height, best utility, solved, generations, time."""
+    """One screen: stage, height, best utility, solved, generations, time (and, with perturbed
+    episodes, the robust score and success rate over a held-out draw of them)."""
+    robust = any(s.success_rate is not None for s in result.stages)
+    extra = f" {'robust J':>9} {'success %':>9}" if robust else ""
     lines = [
         f"{result.run} ({result.backend}, population {result.population})",
-        f"{'stage':>5} {'height m':>9} {'best J':>10} {'solved':>7} {'gens':>6} {'time s':>8} {'goal dist m':>11}",
+        f"{'stage':>5} {'height m':>9} {'best J':>10} {'solved':>7} {'gens':>6} {'time s':>8} {'goal dist m':>11}"
+        + extra,
     ]
     for s in result.stages:
-        lines.append(
-            f"{s.index:>5} {s.env['box_height']:>9.2f} {s.best_utility:>10.2f} {'yes' if s.success else 'no':>7} "
+        row = (
+            f"{s.index:>5} {s.env['box_height']:>9.3f} {s.best_utility:>10.2f} {'yes' if s.success else 'no':>7} "
             f"{s.generations:>6} {s.wall_time:>8.1f} {s.goal_distance:>11.3f}"
         )
+        if robust and s.success_rate is not None:
+            row += f" {s.robust_utility:>9.2f} {100 * s.success_rate:>9.0f}"
+        lines.append(row)
     status = (
         "solved"
         if result.solved

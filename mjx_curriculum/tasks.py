@@ -69,6 +69,9 @@ class Task:
       goal_position: torso goal, m: ``(x, y, z)`` for a free body, ``(x, z)`` planar.
       success_radius: torso within this distance of the goal at the end, m.
       upright_angle: largest tilt of the torso from upright at the end, rad.
+      max_tilt: largest tilt of the torso from upright at any time of the
+        episode, rad (default 90 degrees: a somersault over the box that lands
+        upright is not a jump).
       clearance: the torso must end at least this far past the box's far face, m.
       heights: default curriculum of box heights, m (the last is the target).
       max_box_height: largest height the scene supports, m.
@@ -95,6 +98,7 @@ class Task:
     mirror: np.ndarray
     joint_names: tuple[str, ...]
     solver: tuple[int | None, int | None] = (None, None)  # (iterations, ls_iterations) overrides
+    max_tilt: float = float(np.deg2rad(90.0))
 
     # ---- compiled models -------------------------------------------------------------
     @property
@@ -195,13 +199,17 @@ class Task:
             return 1.0 - 2.0 * (x * x + y * y)  # world z of the body z axis
         return jnp.cos(qpos[..., 2])
 
-    def is_success(self, qpos: jax.Array) -> jax.Array:
-        """The task's test on the final ``qpos``: near the goal, upright, past the box."""
+    def is_success(self, qpos: jax.Array, min_uprightness: jax.Array | None = None) -> jax.Array:
+        """The task's test: the final ``qpos`` near the goal, upright and past the box; and, given
+        the episode's lowest :meth:`uprightness`, the torso never tilted beyond ``max_tilt``."""
         pos = self.torso_position(qpos)
         near = jnp.linalg.norm(pos - jnp.asarray(self.goal_position), axis=-1) <= self.success_radius
         upright = self.uprightness(qpos) >= np.cos(self.upright_angle)
         past = pos[..., 0] >= self.box_far_x + self.clearance
-        return near & upright & past
+        ok = near & upright & past
+        if min_uprightness is not None:
+            ok = ok & (min_uprightness >= np.cos(self.max_tilt) - 1e-6)
+        return ok
 
     # ---- actions -------------------------------------------------------------------------
     def action_to_ctrl(self, actions: jax.Array) -> jax.Array:

@@ -5,6 +5,7 @@ from __future__ import annotations
 import contextlib
 import dataclasses
 import functools
+import logging
 import os
 
 os.environ.setdefault("MUJOCO_GL", "egl")
@@ -76,3 +77,17 @@ def count_compiles():
             jax.monitoring.unregister_event_duration_listener(counter)
 
     return counting
+
+
+@pytest.fixture
+def compiled_names(caplog):
+    """Names of the functions XLA compiles while the test runs (from jax's compile log)."""
+    previous = jax.config.jax_log_compiles
+    jax.config.update("jax_log_compiles", True)
+    caplog.set_level(logging.WARNING, logger="jax._src.interpreters.pxla")
+
+    def names():
+        return [m.split("Compiling ")[1].split(" ")[0] for m in caplog.messages if m.startswith("Compiling ")]
+
+    yield names
+    jax.config.update("jax_log_compiles", previous)

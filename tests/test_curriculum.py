@@ -1,7 +1,6 @@
 import dataclasses
 import itertools
 import json
-import logging
 import os
 import signal
 import subprocess
@@ -74,22 +73,6 @@ def test_baseline_budget_equals_curriculum(tiny_task, tiny_result):
     assert b.population == tiny_result.population
     assert b.stages[0].env["box_height"] == 0.1
     assert b.env_steps == tiny_result.env_steps
-
-
-@pytest.fixture
-def compiled_names(caplog):
-    """Names of the functions XLA compiles while the test runs (from jax's compile log)."""
-    import jax
-
-    previous = jax.config.jax_log_compiles
-    jax.config.update("jax_log_compiles", True)
-    caplog.set_level(logging.WARNING, logger="jax._src.interpreters.pxla")
-
-    def names():
-        return [m.split("Compiling ")[1].split(" ")[0] for m in caplog.messages if m.startswith("Compiling ")]
-
-    yield names
-    jax.config.update("jax_log_compiles", previous)
 
 
 def test_one_compilation_across_stages(tiny_task, compiled_names, count_compiles):

@@ -184,6 +184,19 @@ def test_success_test(laikago):
     assert not bool(laikago.is_success(upside_down))
     on_box = q.at[0].set(laikago.box_far_x - 0.1)
     assert not bool(laikago.is_success(on_box))
+    # A somersault that lands upright at the goal is not a jump: the torso must never tilt past 90 degrees.
+    assert bool(laikago.is_success(goal, jnp.asarray(0.3)))
+    assert not bool(laikago.is_success(goal, jnp.asarray(-0.2)))
+
+
+def test_metrics_track_the_lowest_uprightness(native_fitness, short_laikago):
+    _, metrics = native_fitness
+    knots = jnp.zeros((2, 20, 6)).at[1].set(2.5)  # home pose held; a violent motion that tips the torso
+    m = metrics(knots, 0.0)
+    traj = np.asarray(m.trajectory)
+    lowest = np.asarray(short_laikago.uprightness(traj)).min(axis=1)
+    np.testing.assert_allclose(m.min_uprightness, lowest, atol=1e-5)
+    assert float(m.min_uprightness[0]) > 0.999
 
 
 def test_check_env_rejects_bad_values(laikago):

@@ -40,8 +40,8 @@
     <geom name="obstacle" type="box" pos="1.2 0 0.40" size="0.30 2.0 0.40" material="obstacle"
           contype="0" conaffinity="1" friction="0.8 0.1 0.1"/>
     <site name="goal" type="sphere" pos="2.6 0 0.571" size="0.08" rgba="0.1 0.85 0.2 0.6"/>
-    <!-- raised side view: sees over the 4 m wide box onto the robot, the box top and the goal -->
-    <camera name="side" pos="1.2 -5.6 3.4" xyaxes="1 0 0 0 0.54 0.84" fovy="40"/>
+    <!-- low side view, 8 degrees down; pictures draw the box 1.1 m wide (mjx_curriculum.render) -->
+    <camera name="side" pos="1.3 -4.16 1.03" xyaxes="1 0 0 0 0.139 0.990" fovy="45"/>
   </worldbody>
 
   <keyframe>

@@ -50,8 +50,9 @@
           solref="0.005 1" solimp="0.99 0.999 0.001" priority="2"
           contype="0" conaffinity="3" friction="1.0 0.005 0.0001"/>
     <site name="goal" type="sphere" pos="1.45 0 0.48" size="0.06" rgba="0.1 0.85 0.2 0.6"/>
-    <!-- raised side view: sees over the 4 m wide box onto the robot, the box top and the goal -->
-    <camera name="side" pos="0.75 -4.2 2.7" xyaxes="1 0 0 0 0.54 0.84" fovy="40"/>
+    <!-- low side view, 8 degrees down: heights read true against the box. Pictures draw the box
+         1.1 m wide (mjx_curriculum.render) so that its near face hides nothing of the robot. -->
+    <camera name="side" pos="0.75 -3.17 0.80" xyaxes="1 0 0 0 0.139 0.990" fovy="45"/>
   </worldbody>
 
   <keyframe>

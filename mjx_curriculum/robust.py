@@ -1,0 +1,74 @@
+"""Perturbed episodes: score knots by how they fare in R nearby environments.
+
+An open-loop jump that lands in one simulation can miss in another that
+differs by a few millimetres of box height or a percent of friction (chaos;
+docs/fitness.md). With ``FitnessOptions(episodes=R, ...)`` the fitness rolls
+each member out in R perturbed copies of the environment, in the same call
+(population x R rollouts: the width a GPU has to spare), and scores it by the
+mean or a lower quantile of the R utilities.
+
+Each episode's environment is the nominal one with, independently per episode,
+drawn uniformly from ``[-1, 1]`` times the option's scale:
+
+- box height: ``+ height_noise`` m (clipped to the task's range);
+- friction: ``x (1 + friction_noise * u)``;
+- actuator force limits: ``x (1 + force_noise * u)``.
+
+All members of one call share the R environments (common random numbers:
+the ranking compares knots, not luck). The draws depend on ``key`` only; the
+same key gives the same episodes.
+"""
+
+from __future__ import annotations
+
+import jax
+import jax.numpy as jnp
+
+from mjx_curriculum.tasks import EnvParams
+
+__all__ = ["aggregate", "episode_envs", "is_nominal"]
+
+SCORES = ("mean", "quantile")
+
+
+def is_nominal(options) -> bool:
+    """True when ``options`` ask for the single unperturbed episode (the paper's fitness)."""
+    return options.episodes == 1 and not (
+        options.height_noise or options.friction_noise or options.force_noise
+    )
+
+
+def episode_envs(key: jax.Array, env: EnvParams, options, max_box_height: float) -> EnvParams:
+    """The R perturbed environments around ``env``: an ``EnvParams`` whose leaves have shape ``(R,)``.
+
+    Args:
+      key: PRNG key; the only source of the draws.
+      env: the nominal environment (scalars, may be traced).
+      options: a :class:`~mjx_curriculum.fitness.FitnessOptions` (``episodes`` and the noise scales).
+      max_box_height: the task's largest box height, m.
+    """
+    r = options.episodes
+    k_height, k_friction, k_force = jax.random.split(key, 3)
+
+    def draw(k):
+        return jax.random.uniform(k, (r,), jnp.float32, minval=-1.0, maxval=1.0)
+
+    height = jnp.asarray(env.box_height, jnp.float32) + options.height_noise * draw(k_height)
+    return EnvParams(
+        box_height=jnp.clip(height, 0.0, max_box_height),
+        friction_scale=jnp.asarray(env.friction_scale, jnp.float32)
+        * (1.0 + options.friction_noise * draw(k_friction)),
+        force_scale=jnp.asarray(env.force_scale, jnp.float32) * (1.0 + options.force_noise * draw(k_force)),
+    )
+
+
+def aggregate(utility: jax.Array, options) -> jax.Array:
+    """One score per member from the episodes' utilities ``(R, pop)``: their mean or lower quantile.
+
+    A diverged episode carries the finite ``DIVERGED_UTILITY``, so the score is
+    finite whenever the utilities are; it drags a mean far down, as it should.
+    """
+    if options.robust_score == "mean":
+        return jnp.mean(utility, axis=0)
+    # "lower": an observed utility, never an interpolation between a diverged one and a valid one.
+    return jnp.quantile(utility, options.robust_quantile, axis=0, method="lower")
