@@ -88,6 +88,12 @@ def build_parser(task_name: str, description: str) -> argparse.ArgumentParser:
         help="extra weight of the final state's error, in sampled states (default 0: the paper's sum)",
     )
     p.add_argument(
+        "--tilt-penalty",
+        type=float,
+        help="subtracted from the utility per unit of cos(tilt) below cos(90 deg) at the torso's "
+        "worst moment: discourages somersaults (default 0)",
+    )
+    p.add_argument(
         "--episodes",
         type=int,
         help="R: score each member over R perturbed episodes (default 1, the nominal one; "
@@ -194,6 +200,7 @@ def _fitness_options(args, mc, defaults):
         "orientation_weight": args.orientation_weight,
         "joint_weight": args.joint_weight,
         "final_weight": args.final_weight,
+        "tilt_penalty": args.tilt_penalty,
         "episodes": args.episodes,
         "height_noise": args.height_noise,
         "friction_noise": args.friction_noise,
@@ -329,7 +336,7 @@ def main(task_name: str, description: str, argv=None) -> int:
     fo = config.fitness_options
     print(
         f"utility weights: position {fo.position_weight}, orientation {fo.orientation_weight}, "
-        f"joints {fo.joint_weight}, final state +{fo.final_weight}; states sampled at {fo.sample}; sigma_max {config.sigma_max}; "
+        f"joints {fo.joint_weight}, final state +{fo.final_weight}, tilt penalty {fo.tilt_penalty}; states sampled at {fo.sample}; sigma_max {config.sigma_max}; "
         f"stop when solved {config.stop_when_solved}"
     )
     if fo.episodes > 1 or fo.height_noise or fo.friction_noise or fo.force_noise:

@@ -63,7 +63,12 @@ class FitnessOptions:
         the plain norm of the paper's state error.
       final_weight: extra weight of the final state's error, in units of one
         sampled state (default 0: the paper's plain sum). The success test reads
-        the final state only; a positive weight makes the sum lean the same way.
+        the final state; a positive weight makes the sum lean the same way.
+      tilt_penalty: subtracted from the utility times how far the torso's lowest
+        uprightness (cos of its tilt, checked every control step) fell below
+        ``cos(task.max_tilt)``: 1 x the penalty for a full somersault. Default 0.
+        The success test fails such motions; with the paper's sum they can
+        still score well (docs/RESULTS.md).
       max_qvel: a rollout with any |qvel| above this (m/s or rad/s) is diverged.
       iterations: override the model's constraint-solver iterations (both
         backends). ``jax.grad`` through MJX needs ``iterations=1``: MJX's solver
@@ -87,6 +92,7 @@ class FitnessOptions:
     orientation_weight: float = 1.0
     joint_weight: float = 1.0
     final_weight: float = 0.0
+    tilt_penalty: float = 0.0
     max_qvel: float = 200.0
     iterations: int | None = None
     ls_iterations: int | None = None
@@ -101,7 +107,7 @@ class FitnessOptions:
     def __post_init__(self):
         if self.sample not in ("knots", "every_step"):
             raise ValueError(f"sample must be 'knots' or 'every_step', got {self.sample!r}")
-        for name in ("position_weight", "orientation_weight", "joint_weight", "final_weight"):
+        for name in ("position_weight", "orientation_weight", "joint_weight", "final_weight", "tilt_penalty"):
             value = getattr(self, name)
             if not (np.isfinite(value) and value >= 0):
                 raise ValueError(f"{name} must be finite and >= 0, got {value}")
@@ -446,7 +452,8 @@ class Fitness:
     def _finish(self, acc: _Acc, final_qpos: jax.Array, traj) -> Metrics:
         task = self.task
         diverged = acc.bad
-        utility = jnp.where(diverged, DIVERGED_UTILITY, -acc.cost)
+        over = jnp.maximum(np.cos(task.max_tilt) - acc.min_up, 0.0)
+        utility = jnp.where(diverged, DIVERGED_UTILITY, -acc.cost - self.options.tilt_penalty * over)
         safe_qpos = jnp.where(jnp.isfinite(final_qpos), final_qpos, 0.0)
         position = task.torso_position(safe_qpos)
         distance = jnp.linalg.norm(position - jnp.asarray(task.goal_position, jnp.float32), axis=-1)

@@ -1,4 +1,6 @@
-"""Perturbed episodes: the draws, the robust score, and their use in the curriculum."""
+"""Perturbed episodes: the draws, the robust score, and their use in the curriculum; utility options."""
+
+import dataclasses
 
 import jax
 import jax.numpy as jnp
@@ -95,6 +97,7 @@ def test_aggregate_is_the_mean_or_an_observed_lower_quantile():
         (dict(robust_score="median"), "robust_score"),
         (dict(robust_quantile=1.5), "robust_quantile"),
         (dict(final_weight=-1.0), "final_weight"),
+        (dict(tilt_penalty=float("inf")), "tilt_penalty"),
     ],
 )
 def test_bad_options(kwargs, match):
@@ -135,3 +138,15 @@ def test_curriculum_with_perturbed_episodes(short_cheetah, compiled_names):
         best = fitness(jnp.asarray(s.best_knots)[None], mc.EnvParams(**envs), key)
         assert float(best[0]) >= float(start[0]) - 1e-4
     assert r.env_steps == 3 * 2 * 6 * 2 * short_cheetah.num_steps * short_cheetah.n_substeps
+
+
+def test_tilt_penalty_charges_only_past_the_limit(short_laikago):
+    # 0.4 s is too short to tip over; a 30 degree limit makes the +2.5 rad motion (tilt ~38 deg) pass it.
+    task = dataclasses.replace(short_laikago, max_tilt=float(np.deg2rad(30.0)))
+    knots = jnp.zeros((3, 20, 6)).at[1].set(2.5).at[2].set(-2.5)
+    plain = mc.make_fitness(task, 20, "native")
+    penalised = mc.make_fitness(task, 20, "native", tilt_penalty=50.0)
+    m = plain.metrics(knots, 0.0)
+    over = np.maximum(np.cos(task.max_tilt) - np.asarray(m.min_uprightness), 0.0)
+    assert over[0] == 0.0 and over[1] > 0.05 and over[2] == 0.0
+    np.testing.assert_allclose(penalised(knots, 0.0), np.asarray(m.utility) - 50.0 * over, rtol=1e-6)
