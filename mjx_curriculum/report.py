@@ -160,7 +160,16 @@ def plot_curves(
             ax.plot(gens, best, "-", color=color, lw=1.5)
             ax.axvline(start + 0.5, color="0.8", lw=0.8, zorder=0)
             y = np.nanmax(best) if np.any(np.isfinite(best)) else s.best_utility
-            ax.text(start + 1, y, f"{s.env['box_height']:.2f} m", fontsize=7, color="0.3", va="bottom")
+            # Every other label a line lower: short stages would print their labels over each other.
+            ax.annotate(
+                f"{s.env['box_height']:.2f} m",
+                (start + 1, y),
+                xytext=(0, 2 if s.index % 2 == 0 else -9),
+                textcoords="offset points",
+                fontsize=7,
+                color="0.3",
+                va="bottom",
+            )
             start += len(s.best_per_generation)
         ax.plot([], [], "-", color="tab:blue", label="curriculum (stage solved)")
         ax.plot([], [], "-", color="tab:red", label="curriculum (stage failed)")
