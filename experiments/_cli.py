@@ -339,7 +339,7 @@ def main(task_name: str, description: str, argv=None) -> int:
         f"joints {fo.joint_weight}, final state +{fo.final_weight}, tilt penalty {fo.tilt_penalty}; states sampled at {fo.sample}; sigma_max {config.sigma_max}; "
         f"stop when solved {config.stop_when_solved}"
     )
-    if fo.episodes > 1 or fo.height_noise or fo.friction_noise or fo.force_noise:
+    if not mc.robust.is_nominal(fo):
         print(
             f"robust: {fo.episodes} episodes per member, box height +-{fo.height_noise} m, friction "
             f"+-{fo.friction_noise}, force +-{fo.force_noise}; score {fo.robust_score}"
