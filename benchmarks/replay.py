@@ -113,7 +113,7 @@ def main(argv=None) -> int:
     qpos = _native.mj_step_qpos(task, ctrl, env=mc.EnvParams(box_height=args.height))
     final = qpos[-1]
     c_row = {
-        "success": bool(task.is_success(final, np.min(np.asarray(task.uprightness(qpos))))),
+        "success": bool(task.trajectory_success(qpos)),
         "final_position": np.round(np.asarray(task.torso_position(final), np.float64), 4).tolist(),
     }
     result["float64_mj_step"] = c_row

@@ -55,6 +55,7 @@ VARIANTS: dict[str, tuple[dict, dict]] = {
     "it2_ls4": ({"iterations": 2, "ls_iterations": 4}, {}),
     "it1_ls4": ({"iterations": 1, "ls_iterations": 4}, {}),
     "cg": ({"solver": mujoco.mjtSolver.mjSOL_CG}, {}),
+    "sparse": ({"jacobian": mujoco.mjtJacobian.mjJAC_SPARSE}, {}),
     "elliptic": ({"cone": mujoco.mjtCone.mjCONE_ELLIPTIC}, {}),
     "failure_condim1": ({"failure_condim": 1}, {}),
     "no_shanks": ({"no_shanks": True}, {}),

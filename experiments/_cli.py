@@ -88,6 +88,12 @@ def build_parser(task_name: str, description: str) -> argparse.ArgumentParser:
         help="extra weight of the final state's error, in sampled states (default 0: the paper's sum)",
     )
     p.add_argument(
+        "--settle-weight",
+        type=float,
+        help="extra weight spread over the states of the last settle_time (0.5 s) of the episode, in "
+        "sampled states in all: rewards standing at the goal, as the success test asks (default 0)",
+    )
+    p.add_argument(
         "--tilt-penalty",
         type=float,
         help="subtracted from the utility per unit of cos(tilt) below cos(90 deg) at the torso's "
@@ -200,6 +206,7 @@ def _fitness_options(args, mc, defaults):
         "orientation_weight": args.orientation_weight,
         "joint_weight": args.joint_weight,
         "final_weight": args.final_weight,
+        "settle_weight": args.settle_weight,
         "tilt_penalty": args.tilt_penalty,
         "episodes": args.episodes,
         "height_noise": args.height_noise,
@@ -336,7 +343,7 @@ def main(task_name: str, description: str, argv=None) -> int:
     fo = config.fitness_options
     print(
         f"utility weights: position {fo.position_weight}, orientation {fo.orientation_weight}, "
-        f"joints {fo.joint_weight}, final state +{fo.final_weight}, tilt penalty {fo.tilt_penalty}; states sampled at {fo.sample}; sigma_max {config.sigma_max}; "
+        f"joints {fo.joint_weight}, final state +{fo.final_weight}, settle window +{fo.settle_weight}, tilt penalty {fo.tilt_penalty}; states sampled at {fo.sample}; sigma_max {config.sigma_max}; "
         f"stop when solved {config.stop_when_solved}"
     )
     if not mc.robust.is_nominal(fo):

@@ -273,6 +273,7 @@ class StageResult:
     robust_utility: float | None = None
     success_rate: float | None = None
     min_uprightness: float | None = None  # lowest cos(tilt) of the torso over the episode
+    end_speed: float | None = None  # largest torso speed over the end window (Task.settle_time), m/s
 
     def summary(self) -> dict[str, Any]:
         return {
@@ -291,6 +292,7 @@ class StageResult:
             "robust_utility": self.robust_utility,
             "success_rate": self.success_rate,
             "min_uprightness": self.min_uprightness,
+            "end_speed": self.end_speed,
         }
 
 
@@ -627,6 +629,7 @@ def _run(
                     max_height=float(m.max_height[0]),
                     diverged=bool(m.diverged[0]),
                     min_uprightness=float(m.min_uprightness[0]),
+                    end_speed=float(m.end_speed[0]),
                     wall_time=time.perf_counter() - stage_t0,
                     **_episode_summary(search, best_knots, env, config.seed, stage),
                 )
@@ -742,6 +745,7 @@ def _stage_from_json(d: dict[str, Any]) -> StageResult:
         robust_utility=d.get("robust_utility"),
         success_rate=d.get("success_rate"),
         min_uprightness=d.get("min_uprightness"),
+        end_speed=d.get("end_speed"),
     )
 
 

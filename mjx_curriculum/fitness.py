@@ -64,6 +64,10 @@ class FitnessOptions:
       final_weight: extra weight of the final state's error, in units of one
         sampled state (default 0: the paper's plain sum). The success test reads
         the final state; a positive weight makes the sum lean the same way.
+      settle_weight: extra weight spread evenly over the states of the task's
+        end window (``task.settle_time``), in units of one sampled state in
+        all (default 0). It rewards being at the goal for the whole window, as
+        the success test asks, where ``final_weight`` rewards one instant.
       tilt_penalty: subtracted from the utility times how far the torso's lowest
         uprightness (cos of its tilt, checked every control step) fell below
         ``cos(task.max_tilt)``: 1 x the penalty for a full somersault. Default 0.
@@ -92,6 +96,7 @@ class FitnessOptions:
     orientation_weight: float = 1.0
     joint_weight: float = 1.0
     final_weight: float = 0.0
+    settle_weight: float = 0.0
     tilt_penalty: float = 0.0
     max_qvel: float = 200.0
     iterations: int | None = None
@@ -107,7 +112,14 @@ class FitnessOptions:
     def __post_init__(self):
         if self.sample not in ("knots", "every_step"):
             raise ValueError(f"sample must be 'knots' or 'every_step', got {self.sample!r}")
-        for name in ("position_weight", "orientation_weight", "joint_weight", "final_weight", "tilt_penalty"):
+        for name in (
+            "position_weight",
+            "orientation_weight",
+            "joint_weight",
+            "final_weight",
+            "settle_weight",
+            "tilt_penalty",
+        ):
             value = getattr(self, name)
             if not (np.isfinite(value) and value >= 0):
                 raise ValueError(f"{name} must be finite and >= 0, got {value}")
@@ -137,6 +149,9 @@ class Metrics(NamedTuple):
     """Per-member diagnostics, each of leading shape ``(pop,)``.
 
     ``final_position`` is the torso position (3 numbers, or x and z planar), m;
+    ``min_uprightness`` the lowest cos of the torso's tilt over the episode;
+    ``end_speed`` the largest torso speed over the end window
+    (``task.settle_time``), m/s;
     ``trajectory`` is ``(pop, frames, nq)`` qpos when requested, else ``None``.
     """
 
@@ -150,6 +165,7 @@ class Metrics(NamedTuple):
     diverged: jax.Array
     final_qpos: jax.Array
     min_uprightness: jax.Array
+    end_speed: jax.Array
     trajectory: jax.Array | None = None
 
 
@@ -178,6 +194,9 @@ class _Acc(NamedTuple):
     max_speed: jax.Array
     bad: jax.Array
     min_up: jax.Array  # lowest uprightness over the episode
+    prev_pos: jax.Array  # torso position at the previous control step
+    end_speed: jax.Array  # largest torso speed over the end window
+    window_ok: jax.Array  # every end-window state at the goal
 
 
 def default_backend() -> str:
@@ -212,7 +231,11 @@ class Fitness:
         else:
             weights[1:] = 1.0
         weights[-1] += options.final_weight
+        window = np.zeros(task.num_steps + 1, bool)
+        window[task.num_steps - task.settle_steps :] = True
+        weights[window] += options.settle_weight / window.sum()
         self._weights = weights
+        self._window = window
         self._goal = np.concatenate(
             [np.asarray(task.goal_position), task.goal_orientation, task.home_joints]
         ).astype(np.float32)
@@ -370,18 +393,28 @@ class Fitness:
         height = jnp.where(bad, -jnp.inf, task.torso_position(qpos)[..., -1])
         return cost, height, jnp.where(bad, 0.0, speed), bad
 
-    def _update(self, acc: _Acc, qpos: jax.Array, speed: jax.Array, weight: jax.Array) -> _Acc:
+    def _update(
+        self, acc: _Acc, qpos: jax.Array, speed: jax.Array, weight: jax.Array, window: jax.Array
+    ) -> _Acc:
+        task = self.task
         cost, height, speed, bad = self._state_stats(qpos, speed)
+        pos = task.torso_position(jnp.where(bad[..., None], 0.0, qpos))
+        torso_speed = jnp.linalg.norm(pos - acc.prev_pos, axis=-1) / task.control_dt
         return _Acc(
             cost=acc.cost + weight * cost,
             max_height=jnp.maximum(acc.max_height, height),
             max_speed=jnp.maximum(acc.max_speed, speed),
             bad=acc.bad | bad,
-            min_up=jnp.minimum(acc.min_up, jnp.where(bad, 1.0, self.task.uprightness(qpos))),
+            min_up=jnp.minimum(acc.min_up, jnp.where(bad, 1.0, task.uprightness(qpos))),
+            prev_pos=pos,
+            end_speed=jnp.where(window, jnp.maximum(acc.end_speed, torso_speed), acc.end_speed),
+            window_ok=acc.window_ok & (~window | task.at_goal(qpos)),
         )
 
     def _initial_acc(self, batch: int) -> _Acc:
-        qpos0 = jnp.asarray(self.task.home_qpos, jnp.float32)
+        qpos0 = jnp.broadcast_to(
+            jnp.asarray(self.task.home_qpos, jnp.float32), (batch, self.task.mj_model.nq)
+        )
         zero = jnp.zeros((batch,), jnp.float32)
         acc = _Acc(
             cost=zero,
@@ -389,8 +422,11 @@ class Fitness:
             max_speed=zero,
             bad=jnp.zeros((batch,), bool),
             min_up=zero + 1.0,
+            prev_pos=self.task.torso_position(qpos0),
+            end_speed=zero,
+            window_ok=jnp.ones((batch,), bool),
         )
-        return self._update(acc, jnp.broadcast_to(qpos0, (batch, qpos0.size)), zero, self._weights[0])
+        return self._update(acc, qpos0, zero, self._weights[0], self._window[0])
 
     def _rollout_mjx(self, ctrl, env, trajectory, stride):
         task = self.task
@@ -398,7 +434,7 @@ class Fitness:
         data0 = mjx.make_data(model).replace(
             qpos=jnp.asarray(task.home_qpos, jnp.float32), ctrl=jnp.asarray(task.home_ctrl, jnp.float32)
         )
-        weights = jnp.asarray(self._weights[1:])
+        inputs = (jnp.asarray(self._weights[1:]), jnp.asarray(self._window[1:]))
         sub = task.n_substeps
 
         def physics(data):
@@ -409,14 +445,14 @@ class Fitness:
         def member(ctrl_seq, acc0):
             def step(carry, inputs):
                 data, acc = carry
-                u, w = inputs
+                u, w, win = inputs
                 data = physics(data.replace(ctrl=u))
                 speed = jnp.max(jnp.abs(data.qvel))
-                acc = self._update(acc, data.qpos, speed, w)
+                acc = self._update(acc, data.qpos, speed, w, win)
                 return (data, acc), (data.qpos if trajectory else None)
 
             (data, acc), traj = jax.lax.scan(
-                step, (data0, acc0), (ctrl_seq, weights), unroll=self.options.unroll
+                step, (data0, acc0), (ctrl_seq, *inputs), unroll=self.options.unroll
             )
             return acc, data.qpos, traj
 
@@ -428,16 +464,19 @@ class Fitness:
 
     def _rollout_native(self, ctrl, env, trajectory, stride):
         qpos, speed = _native.rollout(self.task, ctrl, env)
-        weights = jnp.asarray(self._weights[1:])
 
         def step(acc, inputs):
-            q, s, w = inputs
-            return self._update(acc, q, s, w), None
+            return self._update(acc, *inputs), None
 
         acc, _ = jax.lax.scan(
             step,
             self._initial_acc(ctrl.shape[0]),
-            (jnp.swapaxes(qpos, 0, 1), jnp.swapaxes(speed, 0, 1), weights),
+            (
+                jnp.swapaxes(qpos, 0, 1),
+                jnp.swapaxes(speed, 0, 1),
+                jnp.asarray(self._weights[1:]),
+                jnp.asarray(self._window[1:]),
+            ),
         )
         traj = self._with_initial(qpos, stride) if trajectory else None
         return acc, qpos[:, -1], traj
@@ -462,12 +501,13 @@ class Fitness:
             final_position=position,
             goal_distance=jnp.where(diverged, jnp.inf, distance),
             uprightness=task.uprightness(safe_qpos),
-            success=task.is_success(safe_qpos, acc.min_up) & ~diverged,
+            success=task.is_success(safe_qpos, acc.min_up, acc.end_speed, acc.window_ok) & ~diverged,
             max_height=acc.max_height,
             max_speed=acc.max_speed,
             diverged=diverged,
             final_qpos=safe_qpos,
             min_uprightness=acc.min_up,
+            end_speed=acc.end_speed,
             trajectory=traj,
         )
 

@@ -51,6 +51,7 @@ _STAGE = {
         "robust_utility": {"type": ["number", "null"]},
         "success_rate": {"type": ["number", "null"], "minimum": 0, "maximum": 1},
         "min_uprightness": {"type": ["number", "null"], "minimum": -1, "maximum": 1},
+        "end_speed": {"type": ["number", "null"], "minimum": 0},
     },
 }
 _RUN = {
@@ -197,19 +198,22 @@ def plot_curves(
 
 
 def summary_table(result: CurriculumResult) -> str:
-    """One screen: stage, height, best utility, solved, generations, time (and, with perturbed
+    """One screen: stage, height, best utility, solved, generations, time, goal distance, end speed
+    (the torso's largest over the settle window, m/s) (and, with perturbed
     episodes, the robust score and success rate over a held-out draw of them)."""
     robust = any(s.success_rate is not None for s in result.stages)
     extra = f" {'robust J':>9} {'success %':>9}" if robust else ""
     lines = [
         f"{result.run} ({result.backend}, population {result.population})",
         f"{'stage':>5} {'height m':>9} {'best J':>10} {'solved':>7} {'gens':>6} {'time s':>8} {'goal dist m':>11}"
+        + f" {'end m/s':>7}"
         + extra,
     ]
     for s in result.stages:
         row = (
             f"{s.index:>5} {s.env['box_height']:>9.3f} {s.best_utility:>10.2f} {'yes' if s.success else 'no':>7} "
             f"{s.generations:>6} {s.wall_time:>8.1f} {s.goal_distance:>11.3f}"
+            + (f" {s.end_speed:>7.2f}" if s.end_speed is not None else f" {'-':>7}")
         )
         if robust and s.success_rate is not None:
             row += f" {s.robust_utility:>9.2f} {100 * s.success_rate:>9.0f}"

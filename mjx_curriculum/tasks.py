@@ -72,6 +72,13 @@ class Task:
       max_tilt: largest tilt of the torso from upright at any time of the
         episode, rad (default 90 degrees: a somersault over the box that lands
         upright is not a jump).
+      settle_time: the end test must hold at every control step of the last
+        ``settle_time`` s of the episode (clipped to the episode), s (default
+        0.5: a lunge through the goal sphere at the final instant is not a
+        landing).
+      settle_speed: largest torso speed over that window, m/s (finite
+        differences of the torso position between control steps; default 0.5:
+        a torso in flight gains 4.9 m/s in 0.5 s, so the robot must stand).
       clearance: the torso must end at least this far past the box's far face, m.
       heights: default curriculum of box heights, m (the last is the target).
       max_box_height: largest height the scene supports, m.
@@ -99,6 +106,14 @@ class Task:
     joint_names: tuple[str, ...]
     solver: tuple[int | None, int | None] = (None, None)  # (iterations, ls_iterations) overrides
     max_tilt: float = float(np.deg2rad(90.0))
+    settle_time: float = 0.5
+    settle_speed: float = 0.5
+
+    def __post_init__(self):
+        if not (np.isfinite(self.settle_time) and self.settle_time >= 0):
+            raise ValueError(f"settle_time must be finite and >= 0, got {self.settle_time}")
+        if not (np.isfinite(self.settle_speed) and self.settle_speed > 0):
+            raise ValueError(f"settle_speed must be finite and > 0, got {self.settle_speed}")
 
     # ---- compiled models -------------------------------------------------------------
     @property
@@ -199,17 +214,69 @@ class Task:
             return 1.0 - 2.0 * (x * x + y * y)  # world z of the body z axis
         return jnp.cos(qpos[..., 2])
 
-    def is_success(self, qpos: jax.Array, min_uprightness: jax.Array | None = None) -> jax.Array:
-        """The task's test: the final ``qpos`` near the goal, upright and past the box; and, given
-        the episode's lowest :meth:`uprightness`, the torso never tilted beyond ``max_tilt``."""
+    @property
+    def settle_steps(self) -> int:
+        """Control steps in the end window: states ``num_steps - settle_steps .. num_steps`` are tested."""
+        return min(round(self.settle_time / self.control_dt), self.num_steps)
+
+    def at_goal(self, qpos: jax.Array) -> jax.Array:
+        """One state's end test: torso near the goal, upright and past the box. ``(...,)`` bool."""
         pos = self.torso_position(qpos)
         near = jnp.linalg.norm(pos - jnp.asarray(self.goal_position), axis=-1) <= self.success_radius
         upright = self.uprightness(qpos) >= np.cos(self.upright_angle)
         past = pos[..., 0] >= self.box_far_x + self.clearance
-        ok = near & upright & past
+        return near & upright & past
+
+    def is_success(
+        self,
+        qpos: jax.Array,
+        min_uprightness: jax.Array | None = None,
+        end_speed: jax.Array | None = None,
+        window_at_goal: jax.Array | None = None,
+    ) -> jax.Array:
+        """The task's test from episode statistics.
+
+        Args:
+          qpos: the final state ``(..., nq)``; it must pass :meth:`at_goal`.
+          min_uprightness: the episode's lowest :meth:`uprightness`: the torso
+            never tilted beyond ``max_tilt``.
+          end_speed: the largest torso speed over the end window, m/s: at most
+            ``settle_speed``.
+          window_at_goal: whether every state of the end window passed :meth:`at_goal`.
+
+        Statistics left ``None`` are not tested. :meth:`trajectory_success` computes
+        them all from a trajectory; the fitness tracks them during the rollout.
+        """
+        ok = self.at_goal(qpos)
         if min_uprightness is not None:
             ok = ok & (min_uprightness >= np.cos(self.max_tilt) - 1e-6)
+        if end_speed is not None:
+            ok = ok & (end_speed <= self.settle_speed)
+        if window_at_goal is not None:
+            ok = ok & window_at_goal
         return ok
+
+    def end_speeds(self, qpos: jax.Array) -> jax.Array:
+        """Torso speed between consecutive control-step states ``(..., steps + 1, nq)``: ``(..., steps)``, m/s."""
+        pos = self.torso_position(qpos)
+        return jnp.linalg.norm(jnp.diff(pos, axis=-2), axis=-1) / self.control_dt
+
+    def trajectory_success(self, qpos: jax.Array) -> jax.Array:
+        """The full test on a trajectory of every control-step state ``(..., num_steps + 1, nq)``."""
+        qpos = jnp.asarray(qpos)
+        if qpos.shape[-2] != self.num_steps + 1:
+            raise ValueError(
+                f"expected {self.num_steps + 1} states (every control step), got {qpos.shape[-2]}"
+            )
+        # The window's states and the one before (the initial state stands in for its own predecessor).
+        padded = jnp.concatenate([qpos[..., :1, :], qpos], axis=-2)
+        tail = padded[..., -(self.settle_steps + 2) :, :]
+        return self.is_success(
+            qpos[..., -1, :],
+            jnp.min(self.uprightness(qpos), axis=-1),
+            jnp.max(self.end_speeds(tail), axis=-1),
+            jnp.all(self.at_goal(tail[..., 1:, :]), axis=-1),
+        )
 
     # ---- actions -------------------------------------------------------------------------
     def action_to_ctrl(self, actions: jax.Array) -> jax.Array:

@@ -97,6 +97,7 @@ def test_aggregate_is_the_mean_or_an_observed_lower_quantile():
         (dict(robust_score="median"), "robust_score"),
         (dict(robust_quantile=1.5), "robust_quantile"),
         (dict(final_weight=-1.0), "final_weight"),
+        (dict(settle_weight=float("nan")), "settle_weight"),
         (dict(tilt_penalty=float("inf")), "tilt_penalty"),
     ],
 )
@@ -111,6 +112,19 @@ def test_final_weight_adds_the_final_state(short_cheetah, knots):
     m = plain.metrics(knots, 0.1)
     cost = plain._state_stats(m.final_qpos, jnp.zeros(4))[0]
     np.testing.assert_allclose(heavy(knots, 0.1), m.utility - 4.0 * cost, rtol=1e-5)
+
+
+def test_settle_weight_spreads_over_the_end_window(short_cheetah, knots):
+    # Every-step sampling: the plain utility is -sum of per-state costs, so both sides are exact.
+    task = dataclasses.replace(short_cheetah, settle_time=0.1)  # 20 of the 80 steps, 21 states
+    plain = mc.make_fitness(task, 20, "native", sample="every_step")
+    settled = mc.make_fitness(task, 20, "native", sample="every_step", settle_weight=6.0)
+    m = plain.metrics(knots, 0.1, trajectory=True)
+    window = m.trajectory[:, -(task.settle_steps + 1) :]
+    costs = plain._state_stats(window, jnp.zeros(window.shape[:2]))[0]
+    assert costs.shape == (4, 21)
+    expected = np.asarray(m.utility) - 6.0 * np.mean(np.asarray(costs), axis=1)
+    np.testing.assert_allclose(settled(knots, 0.1), expected, rtol=1e-5)
 
 
 def test_curriculum_with_perturbed_episodes(short_cheetah, compiled_names):

@@ -1,3 +1,5 @@
+import dataclasses
+
 import jax
 import jax.numpy as jnp
 import mujoco
@@ -211,3 +213,69 @@ def test_check_env_rejects_bad_values(laikago):
 def test_cheetah_final_box_at_least_torso_height(cheetah):
     assert cheetah.heights[-1] >= cheetah.goal_position[1]
     assert np.allclose(np.diff(cheetah.heights), 0.05)
+
+
+def _standing(task, pos, frames):
+    """A trajectory ``(frames, nq)`` holding the home pose with the torso at ``pos`` (frames, 3)."""
+    q = np.tile(task.home_qpos, (frames, 1))
+    q[:, 0:3] = pos
+    return jnp.asarray(q)
+
+
+def test_success_needs_a_settled_end(laikago):
+    n, w, dt = laikago.num_steps, laikago.settle_steps, laikago.control_dt
+    assert w == 250  # 0.5 s of 2 ms steps
+    goal = np.asarray(laikago.goal_position)
+    # Standing at the goal throughout: passes.
+    still = _standing(laikago, np.tile(goal, (n + 1, 1)), n + 1)
+    assert bool(laikago.trajectory_success(still))
+    # A lunge that crosses the goal at 2 m/s and is inside the sphere only at the end: fails.
+    t = np.arange(n + 1) * dt
+    lunge = np.tile(goal, (n + 1, 1))
+    lunge[:, 0] += 2.0 * (t - t[-1])
+    lunge_q = _standing(laikago, lunge, n + 1)
+    assert bool(laikago.is_success(lunge_q[-1], jnp.asarray(1.0)))  # the final snapshot alone passes
+    assert not bool(laikago.trajectory_success(lunge_q))
+    # Inside the sphere for the whole window but drifting at 0.8 m/s: too fast.
+    drift = np.tile(goal, (n + 1, 1))
+    drift[:, 0] += np.clip(0.8 * (t - t[-1] + 0.25), -0.2, 0.2)
+    drift_q = _standing(laikago, drift, n + 1)
+    assert np.max(np.asarray(laikago.end_speeds(drift_q))[-w - 1 :]) == pytest.approx(0.8, rel=1e-3)
+    assert not bool(laikago.trajectory_success(drift_q))
+    # The pose test covers every state of the window: arriving one step late fails. (Speed is left
+    # out here: the step into the sphere is fast.)
+    fast_ok = dataclasses.replace(laikago, settle_speed=1e6)
+    for arrive, ok in ((n - w + 1, False), (n - w, True)):
+        late = np.tile(goal, (n + 1, 1))
+        late[:arrive, 0] -= 0.3  # outside the 0.25 m sphere
+        assert bool(fast_ok.trajectory_success(_standing(laikago, late, n + 1))) is ok
+    # The statistics one by one.
+    assert not bool(laikago.is_success(still[-1], end_speed=jnp.asarray(0.6)))
+    assert bool(laikago.is_success(still[-1], end_speed=jnp.asarray(0.4)))
+    assert not bool(laikago.is_success(still[-1], window_at_goal=jnp.asarray(False)))
+    with pytest.raises(ValueError, match="every control step"):
+        laikago.trajectory_success(still[::2])
+    with pytest.raises(ValueError, match="settle_time"):
+        dataclasses.replace(laikago, settle_time=-0.1)
+    with pytest.raises(ValueError, match="settle_speed"):
+        dataclasses.replace(laikago, settle_speed=0.0)
+
+
+@pytest.mark.parametrize("backend", ["native", "mjx"])
+def test_fitness_tracks_the_settled_end_test(short_laikago, backend):
+    # The goal is the home pose, so holding it can pass; the window (0.06 s) is part of the 0.1 s episode.
+    home = short_laikago.home_qpos
+    task = dataclasses.replace(
+        short_laikago, duration=0.1, goal_position=tuple(home[0:3]), clearance=-10.0, settle_time=0.06
+    )
+    fitness = mc.make_fitness(task, 20, backend)
+    knots = jnp.zeros((3, 20, 6)).at[1].set(2.5).at[2].set(0.05)
+    m = jax.jit(lambda k: fitness.metrics(k, 0.0, trajectory=True))(knots)
+    traj = m.trajectory
+    assert traj.shape[1] == task.num_steps + 1
+    w = task.settle_steps
+    expected_speed = np.max(np.asarray(task.end_speeds(traj))[:, -(w + 1) :], axis=1)
+    np.testing.assert_allclose(m.end_speed, expected_speed, rtol=1e-4, atol=1e-4)
+    np.testing.assert_array_equal(m.success, task.trajectory_success(traj))
+    assert bool(m.success[0]) and not bool(m.success[1])  # holding still passes; the violent motion does not
+    assert float(m.end_speed[1]) > task.settle_speed > float(m.end_speed[0])
