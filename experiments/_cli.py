@@ -27,15 +27,28 @@ PRESETS = {
     "fast": {
         "mjx": {"generations": 60, "population": 2048, "checkpoint_every": 5},
         "native": {"generations": 150, "population": 64, "checkpoint_every": 10},
-        "sigma": 0.3,
+        # Under the settled-end success test, sigma 0.3 around the home pose tips almost every
+        # Laikago member over, and it solved 2 of 13 cheetah stages where 0.1 solved 11 (docs/RESULTS.md).
+        "sigma": 0.1,
         # Large populations let CMA-ES's step size run away (benchmarks/NOTES.md, items 5 and 7):
         # the step size may shrink but never grow past its start.
         "cap_at_sigma": True,
         "stop_when_solved": True,
         "num_points": 20,
-        # With the paper's unweighted norm the Laikago's best flat-ground motions topple into the
-        # goal (docs/RESULTS.md); twice the orientation weight keeps it upright.
-        "fitness": {"laikago_jump": {"orientation_weight": 2.0}},
+        # What got furthest under the settled-end test (docs/RESULTS.md). Laikago: twice the
+        # orientation weight keeps it upright, a quarter of the joint weight lets it fold its legs over
+        # the box, the final-state weight moves it toward the goal at all, the settle weight asks it to
+        # stand there for the last 0.5 s, and the tilt penalty rules out somersaults.
+        "fitness": {
+            "laikago_jump": {
+                "orientation_weight": 2.0,
+                "joint_weight": 0.25,
+                "final_weight": 10.0,
+                "settle_weight": 20.0,
+                "tilt_penalty": 100.0,
+            },
+            "half_cheetah_jump": {"settle_weight": 20.0},
+        },
     },
     # A real but small run, every stage attempted: about 3 minutes on a 2-core CPU (native backend).
     "quick": {
@@ -61,7 +74,13 @@ def build_parser(task_name: str, description: str) -> argparse.ArgumentParser:
         description=description,
         formatter_class=argparse.RawDescriptionHelpFormatter,
     )
-    p.add_argument("--preset", default="fast", help="paper, fast (default) or quick; flags below override it")
+    p.add_argument(
+        "--preset",
+        default="fast",
+        help="paper, fast (default) or quick; flags below override it. fast also sets sigma 0.1 and "
+        "utility options per task (Laikago: orientation 2, joints 0.25, final +10, settle +20, tilt "
+        "penalty 100; cheetah: settle +20); paper and quick keep the paper's utility",
+    )
     p.add_argument("--stages", type=int, help="number of curriculum stages M")
     p.add_argument("--heights", type=float, nargs="+", help="box height per stage, m (non-decreasing)")
     p.add_argument("--generations", type=int, help="CMA-ES generations per stage K")
@@ -76,28 +95,30 @@ def build_parser(task_name: str, description: str) -> argparse.ArgumentParser:
         "--checkpoint-every", type=int, help="generations between checkpoints (default: per stage)"
     )
     p.add_argument(
-        "--position-weight", type=float, help="utility weight of the torso position error (default 1)"
+        "--position-weight", type=float, help="utility weight of the torso position error (paper preset 1)"
     )
     p.add_argument(
-        "--orientation-weight", type=float, help="utility weight of the orientation error (default 1)"
+        "--orientation-weight", type=float, help="utility weight of the orientation error (paper preset 1)"
     )
-    p.add_argument("--joint-weight", type=float, help="utility weight of the joint-angle error (default 1)")
+    p.add_argument(
+        "--joint-weight", type=float, help="utility weight of the joint-angle error (paper preset 1)"
+    )
     p.add_argument(
         "--final-weight",
         type=float,
-        help="extra weight of the final state's error, in sampled states (default 0: the paper's sum)",
+        help="extra weight of the final state's error, in sampled states (paper preset 0: the paper's sum)",
     )
     p.add_argument(
         "--settle-weight",
         type=float,
         help="extra weight spread over the states of the last settle_time (0.5 s) of the episode, in "
-        "sampled states in all: rewards standing at the goal, as the success test asks (default 0)",
+        "sampled states in all: rewards standing at the goal, as the success test asks (paper preset 0)",
     )
     p.add_argument(
         "--tilt-penalty",
         type=float,
         help="subtracted from the utility per unit of cos(tilt) below cos(90 deg) at the torso's "
-        "worst moment: discourages somersaults (default 0)",
+        "worst moment: discourages somersaults (paper preset 0)",
     )
     p.add_argument(
         "--episodes",

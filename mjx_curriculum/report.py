@@ -153,24 +153,31 @@ def plot_curves(
 
     fig, ax = plt.subplots(figsize=(8, 4.5))
     if curriculum is not None:
-        start = 0
+        start = last_label = 0
+        total = max(1, sum(len(st.best_per_generation) for st in curriculum.stages))
+        if baseline is not None:
+            total = max(total, len(baseline.stages[0].best_per_generation))
         for s in curriculum.stages:
             gens = np.arange(start, start + len(s.best_per_generation)) + 1
             color = "tab:blue" if s.success else "tab:red"
             best = _plottable(s.best_per_generation)
             ax.plot(gens, best, "-", color=color, lw=1.5)
             ax.axvline(start + 0.5, color="0.8", lw=0.8, zorder=0)
-            y = np.nanmax(best) if np.any(np.isfinite(best)) else s.best_utility
-            # Every other label a line lower: short stages would print their labels over each other.
-            ax.annotate(
-                f"{s.env['box_height']:.2f} m",
-                (start + 1, y),
-                xytext=(0, 2 if s.index % 2 == 0 else -9),
-                textcoords="offset points",
-                fontsize=7,
-                color="0.3",
-                va="bottom",
-            )
+            # Vertical labels above the axes, skipped where a stage starts too close to the last
+            # labelled one: a stage of a few generations is a few pixels wide.
+            if start == 0 or start - last_label >= 0.02 * total:
+                ax.text(
+                    start + 1,
+                    1.01,
+                    f"{s.env['box_height']:.2f}",
+                    transform=ax.get_xaxis_transform(),
+                    rotation=90,
+                    fontsize=7,
+                    color="0.3",
+                    ha="center",
+                    va="bottom",
+                )
+                last_label = start
             start += len(s.best_per_generation)
         ax.plot([], [], "-", color="tab:blue", label="curriculum (stage solved)")
         ax.plot([], [], "-", color="tab:red", label="curriculum (stage failed)")
@@ -186,9 +193,10 @@ def plot_curves(
         )
     runs = [r for r in (curriculum, baseline) if r is not None]
     gaps = any(np.any(np.isnan(_plottable(st.best_per_generation))) for r in runs for st in r.stages)
-    ax.set_xlabel("generation" + (" (gaps: every member of that generation diverged)" if gaps else ""))
-    ax.set_ylabel("best utility  J = -Σ ||x_t - g||")
-    ax.set_title(title, fontsize=10)
+    xlabel = "generation" + ("; above: each stage's box height, m" if curriculum is not None else "")
+    ax.set_xlabel(xlabel + (" (gaps: every member of that generation diverged)" if gaps else ""))
+    ax.set_ylabel("best utility J (the search's objective)")
+    ax.set_title(title, fontsize=10, pad=26 if curriculum is not None else 6)
     ax.grid(alpha=0.3)
     ax.legend(fontsize=8, loc="lower right")
     fig.tight_layout()

@@ -250,7 +250,9 @@ def test_sigma_history_and_cap(tiny_task):
 
 def test_stop_when_solved(tiny_task):
     # A success test every state passes: each stage ends at its first chunk boundary.
-    easy = dataclasses.replace(tiny_task, success_radius=1e3, upright_angle=np.pi, clearance=-1e3)
+    easy = dataclasses.replace(
+        tiny_task, success_radius=1e3, upright_angle=np.pi, clearance=-1e3, settle_speed=1e6, max_tilt=np.pi
+    )
     config = dict(TINY, generations=6, checkpoint_every=2)
     quick = mc.run_curriculum(easy, mc.CurriculumConfig(**config, stop_when_solved=True))
     assert [s.generations for s in quick.stages] == [2, 2, 2] and quick.solved
@@ -281,7 +283,9 @@ def test_stop_when_solved_reports_the_evaluation_that_stopped(tiny_task, monkeyp
     # On a GPU, rollouts of a chaotic jump can differ from call to call: here every second look at
     # the same knots in the same environment says "failed". The stage must report the look that
     # stopped it, not contradict it with another.
-    easy = dataclasses.replace(tiny_task, success_radius=1e3, upright_angle=np.pi, clearance=-1e3)
+    easy = dataclasses.replace(
+        tiny_task, success_radius=1e3, upright_angle=np.pi, clearance=-1e3, settle_speed=1e6, max_tilt=np.pi
+    )
 
     class Flaky(cur._Search):
         def __init__(self, *args, **kwargs):

@@ -160,7 +160,10 @@ def test_fast_preset_per_backend_and_task_options():
     assert gpu.stop_when_solved and gpu.fitness_options.orientation_weight == 2.0
     cpu = _cli.resolve_config(parse(["--backend", "native"]), cheetah, mc)
     assert (cpu.population, cpu.generations) == (64, 150)
-    assert cpu.fitness_options.orientation_weight == 1.0  # the Laikago's weight is its own
+    assert cpu.fitness_options.orientation_weight == 1.0  # the Laikago's weights are its own
+    assert cpu.fitness_options.settle_weight == 20.0 and cpu.fitness_options.tilt_penalty == 0.0
+    assert cpu.sigma == 0.1 == cpu.sigma_max
+    assert gpu.fitness_options.tilt_penalty == 100.0 and gpu.fitness_options.joint_weight == 0.25
     # A flag beats the preset; the paper preset keeps the paper's utility and runs every generation.
     flagged = _cli.resolve_config(parse(["--backend", "mjx", "--orientation-weight", "3"]), laikago, mc)
     assert flagged.fitness_options.orientation_weight == 3.0
