@@ -62,8 +62,8 @@ class FitnessOptions:
       joint_weight: weight of the joint-angle error. All weights default to 1:
         the plain norm of the paper's state error.
       final_weight: extra weight of the final state's error, in units of one
-        sampled state (default 0: the paper's plain sum). The success test reads
-        the final state; a positive weight makes the sum lean the same way.
+        sampled state (default 0: the paper's plain sum). It pulls the end of
+        the motion toward the goal, which the plain sum of 21 states barely does.
       settle_weight: extra weight spread evenly over the states of the task's
         end window (``task.settle_time``), in units of one sampled state in
         all (default 0). It rewards being at the goal for the whole window, as

@@ -67,8 +67,8 @@ class Task:
       duration: T, episode length, s.
       control_dt: s between control updates (a multiple of the timestep).
       goal_position: torso goal, m: ``(x, y, z)`` for a free body, ``(x, z)`` planar.
-      success_radius: torso within this distance of the goal at the end, m.
-      upright_angle: largest tilt of the torso from upright at the end, rad.
+      success_radius: torso within this distance of the goal over the end window, m.
+      upright_angle: largest tilt of the torso from upright over the end window, rad.
       max_tilt: largest tilt of the torso from upright at any time of the
         episode, rad (default 90 degrees: a somersault over the box that lands
         upright is not a jump).
