@@ -146,6 +146,13 @@ def build_parser(task_name: str, description: str) -> argparse.ArgumentParser:
         action="store_true",
         help="end a stage at the first checkpoint where its best member succeeds (time to solve)",
     )
+    p.add_argument(
+        "--restart-patience",
+        type=int,
+        help="restart the search at the stage's best member after this many generations without "
+        "improvement (step size back to --restart-sigma, fresh covariance); the budget is unchanged",
+    )
+    p.add_argument("--restart-sigma", type=float, help="step size of a restart (default --sigma)")
     p.add_argument("--no-video", action="store_true", help="skip the GIFs and filmstrips")
     p.add_argument("--duration", type=float, help=argparse.SUPPRESS)  # tests only: shorter episodes
     p.add_argument("--out", type=Path, help="run folder (default runs/<task>-<timestamp>/)")
@@ -185,6 +192,8 @@ def resolve_config(args, task, mc):
         "checkpoint_every": args.checkpoint_every
         if args.checkpoint_every is not None
         else preset.get("checkpoint_every"),
+        "restart_patience": args.restart_patience,
+        "restart_sigma": args.restart_sigma,
         "fitness_options": _fitness_options(args, mc, preset.get("fitness", {}).get(task.name, {})),
     }
     if fields["sigma_max"] is None and preset.get("cap_at_sigma"):
@@ -271,27 +280,35 @@ class _ProgressBar:
         self.bar = None
         self.key = None
         self.t0 = time.perf_counter()
+        self.gen0 = 0
 
     def __call__(self, p):
         key = (p.run, p.stage)
         if key != self.key:
             self.close()
-            self.key, self.t0 = key, time.perf_counter()
+            # Rates count from the first report seen (a resumed stage starts part-way; the first
+            # generation's own time is unknown), so the first report has none.
+            self.key, self.t0, self.gen0 = key, time.perf_counter(), p.generation
             if self.tty:
                 from tqdm import tqdm
 
                 self.bar = tqdm(
-                    total=p.generations, desc=f"{p.run} stage {p.stage}", leave=True, file=sys.stderr
+                    total=p.generations,
+                    initial=p.generation - 1,
+                    desc=f"{p.run} stage {p.stage}",
+                    leave=True,
+                    file=sys.stderr,
                 )
-        rate = self.steps * p.generation / max(time.perf_counter() - self.t0, 1e-9)
+        elapsed, done = time.perf_counter() - self.t0, p.generation - self.gen0
+        rate = f"{self.steps * done / elapsed:.3g}" if done > 0 and elapsed > 0 else "-"
+        eta = f"{elapsed / done * (p.generations - p.generation):.0f}s" if done > 0 else "-"
         if self.bar is not None:
             self.bar.update(1)
-            self.bar.set_postfix(best=f"{p.best_so_far:.2f}", solved=p.solved_stages, steps_s=f"{rate:.3g}")
+            self.bar.set_postfix(best=f"{p.best_so_far:.2f}", solved=p.solved_stages, steps_s=rate)
         elif p.generation == p.generations or p.generation % max(1, p.generations // 10) == 0:
-            eta = (time.perf_counter() - self.t0) / p.generation * (p.generations - p.generation)
             print(
                 f"[{p.run} stage {p.stage}] gen {p.generation}/{p.generations} best {p.best_so_far:.3f} "
-                f"solved {p.solved_stages} {rate:.3g} env-steps/s eta {eta:.0f}s",
+                f"solved {p.solved_stages} {rate} env-steps/s eta {eta}",
                 file=sys.stderr,
                 flush=True,
             )
@@ -365,7 +382,8 @@ def main(task_name: str, description: str, argv=None) -> int:
     print(
         f"utility weights: position {fo.position_weight}, orientation {fo.orientation_weight}, "
         f"joints {fo.joint_weight}, final state +{fo.final_weight}, settle window +{fo.settle_weight}, tilt penalty {fo.tilt_penalty}; states sampled at {fo.sample}; sigma_max {config.sigma_max}; "
-        f"stop when solved {config.stop_when_solved}"
+        f"stop when solved {config.stop_when_solved}; restart after {config.restart_patience} "
+        f"stalled generations"
     )
     if not mc.robust.is_nominal(fo):
         print(

@@ -6,7 +6,11 @@ strategy at the zero knots (the home pose held) or at ``initial_knots``; every l
 with its mean at the previous stage's best member and sigma reset to
 ``config.sigma`` (``keep_covariance`` carries CMA-ES's covariance over). A stage
 fails when its best member is not a success; the run then stops unless
-``continue_on_failure``.
+``continue_on_failure``. With ``restart_patience`` the strategy restarts inside
+a stage whenever its best has not improved for that many generations: mean at
+the stage's best member, step size back to ``restart_sigma`` (default
+``sigma``), covariance the identity, a fresh key. The baseline uses the same
+rule, and neither run gets more generations for it.
 
 Compilation: one jitted program advances the search by ``chunk`` generations
 (a ``lax.scan`` whose body asks, evaluates the whole population in one fitness
@@ -121,6 +125,10 @@ class CurriculumConfig:
         ``checkpoint_every`` generations) where its best member is a success,
         instead of running all K generations; the baseline likewise stops once
         solved. Measures time to solve; the stage's ``generations`` is what ran.
+      restart_patience: restart the strategy (see the module docstring) after
+        this many generations without a better best member; default none
+        (never). The stage's generation budget is unchanged.
+      restart_sigma: step size of a restart, knot units; default ``sigma``.
       fitness_options: a :class:`~mjx_curriculum.fitness.FitnessOptions`.
     """
 
@@ -140,6 +148,8 @@ class CurriculumConfig:
     keep_covariance: bool = False
     checkpoint_every: int | None = None
     stop_when_solved: bool = False
+    restart_patience: int | None = None
+    restart_sigma: float | None = None
     fitness_options: fitness_lib.FitnessOptions = dataclasses.field(
         default_factory=fitness_lib.FitnessOptions
     )
@@ -188,6 +198,17 @@ class CurriculumConfig:
             not isinstance(self.checkpoint_every, int) or self.checkpoint_every < 1
         ):
             raise ValueError(f"checkpoint_every must be an integer >= 1, got {self.checkpoint_every!r}")
+        if self.restart_patience is not None and (
+            not isinstance(self.restart_patience, int) or self.restart_patience < 1
+        ):
+            raise ValueError(f"restart_patience must be an integer >= 1, got {self.restart_patience!r}")
+        if self.restart_sigma is not None:
+            if not (math.isfinite(self.restart_sigma) and self.restart_sigma > 0):
+                raise ValueError(f"restart_sigma must be > 0, got {self.restart_sigma}")
+            if self.sigma_max is not None and self.restart_sigma > self.sigma_max:
+                raise ValueError(
+                    f"restart_sigma ({self.restart_sigma}) must not exceed sigma_max ({self.sigma_max})"
+                )
 
     # ---- resolution against a task ------------------------------------------------------------
     def resolved_heights(self, task: Task) -> tuple[float, ...]:
@@ -274,6 +295,7 @@ class StageResult:
     success_rate: float | None = None
     min_uprightness: float | None = None  # lowest cos(tilt) of the torso over the episode
     end_speed: float | None = None  # largest torso speed over the end window (Task.settle_time), m/s
+    restarts: int = 0  # strategy restarts within the stage (CurriculumConfig.restart_patience)
 
     def summary(self) -> dict[str, Any]:
         return {
@@ -293,6 +315,7 @@ class StageResult:
             "success_rate": self.success_rate,
             "min_uprightness": self.min_uprightness,
             "end_speed": self.end_speed,
+            "restarts": self.restarts,
         }
 
 
@@ -374,6 +397,8 @@ class _Search:
             self.params = self.params.replace(std_max=config.sigma_max)
         if hasattr(self.params, "std_min"):
             self.params = self.params.replace(std_min=config.sigma_min)
+        sigma = config.restart_sigma if config.restart_sigma is not None else config.sigma
+        self.restart_params = self.params.replace(std_init=jnp.asarray(sigma, jnp.float32))
         self.start = jax.jit(self._start)
         self.advance = jax.jit(self._advance, static_argnames=("chunk",))
         self.evaluate = jax.jit(fitness.metrics)
@@ -417,7 +442,7 @@ class _Search:
         mesh = self.fitness._active_mesh()
 
         def generation(carry, i):
-            key, k_ask, k_tell = jax.random.split(carry["key"], 3)
+            key, k_ask, k_tell, k_restart = jax.random.split(carry["key"], 4)
             x, state = self.strategy.ask(k_ask, carry["es"], self.params)
             x = sharding.replicate(x, mesh)
             # The stage's one draw of perturbed episodes (ignored by the nominal fitness).
@@ -425,11 +450,25 @@ class _Search:
             new_state, _ = self.strategy.tell(k_tell, x, -utility, state, self.params)
             best = jnp.argmax(utility)
             improved = utility[best] > carry["best_utility"]
+            best_x = jnp.where(improved, x[best], carry["best_x"])
+            stall = jnp.where(improved, 0, carry["stall"] + 1)
+            restarts = carry["restarts"]
+            if self.config.restart_patience is not None:
+                # A stagnating search starts again around the best it found (it may have drifted away).
+                restart = stall >= self.config.restart_patience
+                fresh = self.strategy.init(k_restart, best_x, self.restart_params)
+                new_state = jax.tree.map(
+                    lambda f, s: jnp.where(restart, f, s).astype(s.dtype), fresh, new_state
+                )
+                stall = jnp.where(restart, 0, stall)
+                restarts = restarts + restart.astype(jnp.int32)
             new = {
                 "key": key,
                 "es": new_state,
-                "best_x": jnp.where(improved, x[best], carry["best_x"]),
+                "best_x": best_x,
                 "best_utility": jnp.where(improved, utility[best], carry["best_utility"]),
+                "stall": stall,
+                "restarts": restarts,
             }
             is_active = i < active
             carry = jax.tree.map(lambda u, v: jnp.where(is_active, u, v), new, carry)
@@ -529,6 +568,8 @@ def _run(
             ),
             "best_x": jnp.asarray(mean, jnp.float32),
             "best_utility": jnp.asarray(mean_utility, jnp.float32),
+            "stall": jnp.int32(0),  # generations since the best last improved
+            "restarts": jnp.int32(0),
         }
 
     def utility_of(flat: jax.Array, env: EnvParams) -> float:
@@ -630,6 +671,7 @@ def _run(
                     diverged=bool(m.diverged[0]),
                     min_uprightness=float(m.min_uprightness[0]),
                     end_speed=float(m.end_speed[0]),
+                    restarts=int(carry["restarts"]),
                     wall_time=time.perf_counter() - stage_t0,
                     **_episode_summary(search, best_knots, env, config.seed, stage),
                 )
@@ -746,6 +788,7 @@ def _stage_from_json(d: dict[str, Any]) -> StageResult:
         success_rate=d.get("success_rate"),
         min_uprightness=d.get("min_uprightness"),
         end_speed=d.get("end_speed"),
+        restarts=d.get("restarts", 0),
     )
 
 

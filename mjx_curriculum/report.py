@@ -52,6 +52,7 @@ _STAGE = {
         "success_rate": {"type": ["number", "null"], "minimum": 0, "maximum": 1},
         "min_uprightness": {"type": ["number", "null"], "minimum": -1, "maximum": 1},
         "end_speed": {"type": ["number", "null"], "minimum": 0},
+        "restarts": {"type": "integer", "minimum": 0},
     },
 }
 _RUN = {

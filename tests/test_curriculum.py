@@ -132,6 +132,10 @@ def test_strategies_by_name(tiny_task, strategy):
         ({"sigma_max": 1.0, "strategy": "SNES"}, "SNES"),
         ({"sigma_min": 0.5}, "sigma_min"),
         ({"sigma_min": -1e-3}, "sigma_min"),
+        ({"restart_patience": 0}, "restart_patience"),
+        ({"restart_patience": 2.5}, "restart_patience"),
+        ({"restart_sigma": -0.1}, "restart_sigma"),
+        ({"restart_sigma": 0.5, "sigma_max": 0.3}, "restart_sigma"),
     ],
 )
 def test_config_validation(kwargs, match):
@@ -228,6 +232,8 @@ def test_config_round_trips_through_json():
         axes=(mc.EnvAxis("friction_scale", 1.0, 0.5),),
         fitness_options=mc.FitnessOptions(orientation_weight=3.0),
         population=8,
+        restart_patience=5,
+        restart_sigma=0.2,
     )
     again = mc.CurriculumConfig.from_dict(json.loads(json.dumps(config.to_dict())))
     assert again == config
@@ -246,6 +252,28 @@ def test_sigma_history_and_cap(tiny_task):
         tiny_task, mc.CurriculumConfig(**base, sigma=0.3, sigma_min=0.3, sigma_max=0.3)
     )
     np.testing.assert_allclose(pinned.stages[0].sigma_per_generation, 0.3, rtol=1e-5)
+
+
+def test_restart_on_stagnation(tiny_task):
+    # Patience 1: every generation that does not beat the best so far restarts the strategy at the
+    # best, with the restart step size; the best itself is never lost.
+    config = mc.CurriculumConfig(
+        **dict(TINY, heights=(0.0,), generations=8), restart_patience=1, restart_sigma=0.05
+    )
+    for r in (mc.run_curriculum(tiny_task, config), mc.run_baseline(tiny_task, config)):
+        s = r.stages[0]
+        running = np.maximum.accumulate(np.concatenate([[s.initial_utility], s.best_per_generation]))
+        stalled = s.best_per_generation <= running[:-1]
+        assert stalled.any() and not stalled.all()  # the test exercises both branches
+        assert s.restarts == int(stalled.sum())
+        np.testing.assert_allclose(s.sigma_per_generation[stalled], 0.05, rtol=1e-5)
+        assert np.all(np.abs(s.sigma_per_generation[~stalled] - 0.05) > 1e-4)
+        assert s.best_utility >= running[-1] - 1e-3
+        assert s.summary()["restarts"] == s.restarts
+        assert cur._stage_from_json(cur._stage_to_json(s)).restarts == s.restarts
+    # Without it, no restarts (and the tiny run above with the default matches earlier behaviour).
+    plain = mc.run_curriculum(tiny_task, mc.CurriculumConfig(**dict(TINY, heights=(0.0,), generations=8)))
+    assert plain.stages[0].restarts == 0
 
 
 def test_stop_when_solved(tiny_task):
