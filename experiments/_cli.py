@@ -153,6 +153,23 @@ def build_parser(task_name: str, description: str) -> argparse.ArgumentParser:
         "improvement (step size back to --restart-sigma, fresh covariance); the budget is unchanged",
     )
     p.add_argument("--restart-sigma", type=float, help="step size of a restart (default --sigma)")
+    p.add_argument(
+        "--refine-steps",
+        type=int,
+        help="after each stage's CMA-ES, refine its best by this many gradient steps through MJX "
+        "(optax); kept only if it scores higher (off by default)",
+    )
+    p.add_argument("--refine-lr", type=float, help="refinement learning rate, knot units (0.01)")
+    p.add_argument("--refine-optimizer", help="adam (default) or sgd")
+    p.add_argument(
+        "--refine-smoothness",
+        type=float,
+        help="weight of the squared differences of consecutive knots in the refined objective (0)",
+    )
+    p.add_argument(
+        "--refine-window", type=int, help="cut the gradient every this many control steps (whole episode)"
+    )
+    p.add_argument("--refine-clip", type=float, help="clip the gradient's global norm to this (1.0)")
     p.add_argument("--no-video", action="store_true", help="skip the GIFs and filmstrips")
     p.add_argument("--duration", type=float, help=argparse.SUPPRESS)  # tests only: shorter episodes
     p.add_argument("--out", type=Path, help="run folder (default runs/<task>-<timestamp>/)")
@@ -192,6 +209,7 @@ def resolve_config(args, task, mc):
         "checkpoint_every": args.checkpoint_every
         if args.checkpoint_every is not None
         else preset.get("checkpoint_every"),
+        "refine": _refine_config(args, mc),
         "restart_patience": args.restart_patience,
         "restart_sigma": args.restart_sigma,
         "fitness_options": _fitness_options(args, mc, preset.get("fitness", {}).get(task.name, {})),
@@ -249,6 +267,24 @@ def _fitness_options(args, mc, defaults):
     fields.update({k: v for k, v in flags.items() if v is not None})
     try:
         return mc.FitnessOptions(**fields)
+    except ValueError as e:
+        _fail(str(e))
+
+
+def _refine_config(args, mc):
+    flags = {
+        "steps": args.refine_steps,
+        "learning_rate": args.refine_lr,
+        "optimizer": args.refine_optimizer,
+        "smoothness_weight": args.refine_smoothness,
+        "gradient_window": args.refine_window,
+        "max_grad_norm": args.refine_clip,
+    }
+    given = {k: v for k, v in flags.items() if v is not None}
+    if not given:
+        return None
+    try:
+        return mc.RefineConfig(**given)
     except ValueError as e:
         _fail(str(e))
 
@@ -385,6 +421,12 @@ def main(task_name: str, description: str, argv=None) -> int:
         f"stop when solved {config.stop_when_solved}; restart after {config.restart_patience} "
         f"stalled generations"
     )
+    if config.refine is not None:
+        rc = config.refine
+        print(
+            f"refine: {rc.steps} {rc.optimizer} steps, lr {rc.learning_rate}, clip {rc.max_grad_norm}, "
+            f"smoothness weight {rc.smoothness_weight}, gradient window {rc.gradient_window}"
+        )
     if not mc.robust.is_nominal(fo):
         print(
             f"robust: {fo.episodes} episodes per member, box height +-{fo.height_noise} m, friction "

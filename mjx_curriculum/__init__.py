@@ -1,6 +1,6 @@
 """mjx_curriculum: curricular policy search for box jumping with MuJoCo-MJX and CMA-ES."""
 
-from mjx_curriculum import checkpoint, rbf, robust, tasks
+from mjx_curriculum import checkpoint, rbf, refine, robust, tasks
 from mjx_curriculum.curriculum import (
     STRATEGIES,
     CurriculumConfig,
@@ -22,6 +22,7 @@ from mjx_curriculum.fitness import (
     make_fitness,
 )
 from mjx_curriculum.rbf import RBFBasis, decode, interpolation_matrix, make_basis
+from mjx_curriculum.refine import RefineConfig, RefineTrace, make_refiner
 from mjx_curriculum.tasks import EnvParams, Task, with_box_height, with_env
 
 __version__ = "0.1.0"
@@ -39,6 +40,8 @@ __all__ = [
     "Metrics",
     "Progress",
     "RBFBasis",
+    "RefineConfig",
+    "RefineTrace",
     "StageResult",
     "Task",
     "checkpoint",
@@ -48,7 +51,9 @@ __all__ = [
     "interpolation_matrix",
     "make_basis",
     "make_fitness",
+    "make_refiner",
     "rbf",
+    "refine",
     "robust",
     "run_baseline",
     "run_curriculum",

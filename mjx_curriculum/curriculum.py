@@ -10,7 +10,10 @@ fails when its best member is not a success; the run then stops unless
 a stage whenever its best has not improved for that many generations: mean at
 the stage's best member, step size back to ``restart_sigma`` (default
 ``sigma``), covariance the identity, a fresh key. The baseline uses the same
-rule, and neither run gets more generations for it.
+rule, and neither run gets more generations for it. With ``refine`` each
+stage's best is then refined by gradient ascent through MJX
+(``mjx_curriculum.refine``); the refined knots replace it only if they score
+higher and keep a success a success.
 
 Compilation: one jitted program advances the search by ``chunk`` generations
 (a ``lax.scan`` whose body asks, evaluates the whole population in one fitness
@@ -39,6 +42,7 @@ import numpy as np
 
 from mjx_curriculum import checkpoint as ckpt_lib
 from mjx_curriculum import fitness as fitness_lib
+from mjx_curriculum import refine as refine_lib
 from mjx_curriculum import robust as robust_lib
 from mjx_curriculum import sharding
 from mjx_curriculum import tasks as tasks_lib
@@ -129,6 +133,8 @@ class CurriculumConfig:
         this many generations without a better best member; default none
         (never). The stage's generation budget is unchanged.
       restart_sigma: step size of a restart, knot units; default ``sigma``.
+      refine: a :class:`~mjx_curriculum.refine.RefineConfig` to refine each
+        stage's best by gradient ascent after CMA-ES; default none (off).
       fitness_options: a :class:`~mjx_curriculum.fitness.FitnessOptions`.
     """
 
@@ -150,6 +156,7 @@ class CurriculumConfig:
     stop_when_solved: bool = False
     restart_patience: int | None = None
     restart_sigma: float | None = None
+    refine: refine_lib.RefineConfig | None = None
     fitness_options: fitness_lib.FitnessOptions = dataclasses.field(
         default_factory=fitness_lib.FitnessOptions
     )
@@ -202,6 +209,8 @@ class CurriculumConfig:
             not isinstance(self.restart_patience, int) or self.restart_patience < 1
         ):
             raise ValueError(f"restart_patience must be an integer >= 1, got {self.restart_patience!r}")
+        if self.refine is not None and not robust_lib.is_nominal(self.fitness_options):
+            raise ValueError("refine supports the nominal fitness only (episodes=1, no noise)")
         if self.restart_sigma is not None:
             if not (math.isfinite(self.restart_sigma) and self.restart_sigma > 0):
                 raise ValueError(f"restart_sigma must be > 0, got {self.restart_sigma}")
@@ -251,6 +260,8 @@ class CurriculumConfig:
         d = dict(d)
         d["axes"] = tuple(EnvAxis(**a) for a in d.get("axes", ()))
         d["fitness_options"] = fitness_lib.FitnessOptions(**d.get("fitness_options", {}))
+        if d.get("refine") is not None:
+            d["refine"] = refine_lib.RefineConfig(**d["refine"])
         if d.get("heights") is not None:
             d["heights"] = tuple(d["heights"])
         return cls(**d)
@@ -296,6 +307,7 @@ class StageResult:
     min_uprightness: float | None = None  # lowest cos(tilt) of the torso over the episode
     end_speed: float | None = None  # largest torso speed over the end window (Task.settle_time), m/s
     restarts: int = 0  # strategy restarts within the stage (CurriculumConfig.restart_patience)
+    refinement: dict[str, Any] | None = None  # what gradient refinement did (CurriculumConfig.refine)
 
     def summary(self) -> dict[str, Any]:
         return {
@@ -316,6 +328,7 @@ class StageResult:
             "min_uprightness": self.min_uprightness,
             "end_speed": self.end_speed,
             "restarts": self.restarts,
+            "refinement": self.refinement,
         }
 
 
@@ -404,6 +417,15 @@ class _Search:
         self.evaluate = jax.jit(fitness.metrics)
         self.robust = not robust_lib.is_nominal(fitness.options)
         self.evaluate_episodes = jax.jit(fitness.episode_metrics)
+        self.refiner = None
+        if (
+            config.refine is not None
+        ):  # scored by this run's own fitness, so the guard compares like with like
+            self.refiner = jax.jit(
+                refine_lib.make_refiner(
+                    task, config.num_points, config.refine, config.fitness_options, scoring=fitness
+                )
+            )
 
     def _start(self, key: jax.Array, mean: jax.Array, covariance: tuple, has_previous: jax.Array) -> Any:
         """A fresh strategy state at ``mean``; with ``keep_covariance``, ``covariance`` = (C, B, D) carries over."""
@@ -650,6 +672,9 @@ def _run(
                     # One evaluation per stage result: repeated rollouts of a chaotic jump on a GPU
                     # can differ (docs/RESULTS.md), so a second look could contradict the first.
                     m = search.evaluate(jnp.asarray(best_knots)[None], env)
+                refinement = None
+                if search.refiner is not None:
+                    best_knots, m, refinement = _refine_stage(search, best_knots, m, env)
                 result = StageResult(
                     index=stage,
                     env={k: float(getattr(env, k)) for k in ENV_FIELDS},
@@ -672,6 +697,7 @@ def _run(
                     min_uprightness=float(m.min_uprightness[0]),
                     end_speed=float(m.end_speed[0]),
                     restarts=int(carry["restarts"]),
+                    refinement=refinement,
                     wall_time=time.perf_counter() - stage_t0,
                     **_episode_summary(search, best_knots, env, config.seed, stage),
                 )
@@ -717,6 +743,36 @@ def _run(
         compile_time=progress_state["compile_time"] + timer.seconds,
         env_steps=int(sum(s.generations for s in stage_results) * env_steps_per_gen),
     )
+
+
+def _refine_stage(search: _Search, knots: np.ndarray, m: Any, env: EnvParams):
+    """Refine the stage's best; keep the refined knots only if they score higher and keep a success."""
+    t0 = time.perf_counter()
+    trace = jax.block_until_ready(search.refiner(jnp.asarray(knots), env))
+    accepted = bool(trace.improved)
+    if accepted:
+        refined = np.asarray(trace.knots)
+        m_refined = search.evaluate(jnp.asarray(refined)[None], env)
+        # A success is never traded for a higher score.
+        accepted = bool(m_refined.success[0]) or not bool(m.success[0])
+        if accepted:
+            knots, m = refined, m_refined
+    info = {
+        "accepted": accepted,
+        "steps": len(trace.grad_norms),
+        "score_before": float(trace.initial_score),
+        "score_after": float(trace.score),
+        "utility_before": float(trace.initial_utility),
+        "utility_after": float(trace.utility),
+        "smoothness_before": float(trace.initial_smoothness),
+        "smoothness_after": float(trace.smoothness),
+        "finite": bool(trace.finite),
+        "grad_norms": np.asarray(trace.grad_norms, np.float64).tolist(),
+        "scores": np.asarray(trace.scores, np.float64).tolist(),
+        "surrogate": np.asarray(trace.surrogate, np.float64).tolist(),
+        "time_s": time.perf_counter() - t0,
+    }
+    return knots, m, info
 
 
 def _episode_summary(search: _Search, knots: np.ndarray, env: EnvParams, seed: int, stage: int) -> dict:
@@ -789,6 +845,7 @@ def _stage_from_json(d: dict[str, Any]) -> StageResult:
         min_uprightness=d.get("min_uprightness"),
         end_speed=d.get("end_speed"),
         restarts=d.get("restarts", 0),
+        refinement=d.get("refinement"),
     )
 
 

@@ -89,6 +89,10 @@ class FitnessOptions:
       robust_score: ``"mean"`` or ``"quantile"`` of a member's R utilities.
       robust_quantile: the quantile for ``robust_score="quantile"``, in [0, 1]
         (0 is the worst episode).
+      gradient_window: MJX: cut the gradient through the physics state every
+        this many control steps (truncated backpropagation through time, for
+        ``jax.grad`` over long contact-rich episodes); values are unchanged.
+        Default none (the whole episode). See ``mjx_curriculum.refine``.
     """
 
     sample: Literal["knots", "every_step"] = "knots"
@@ -108,6 +112,7 @@ class FitnessOptions:
     force_noise: float = 0.0
     robust_score: Literal["mean", "quantile"] = "mean"
     robust_quantile: float = 0.25
+    gradient_window: int | None = None
 
     def __post_init__(self):
         if self.sample not in ("knots", "every_step"):
@@ -143,6 +148,10 @@ class FitnessOptions:
             raise ValueError(f"robust_score must be one of {robust.SCORES}, got {self.robust_score!r}")
         if not (np.isfinite(self.robust_quantile) and 0 <= self.robust_quantile <= 1):
             raise ValueError(f"robust_quantile must be in [0, 1], got {self.robust_quantile}")
+        if self.gradient_window is not None and (
+            not isinstance(self.gradient_window, int) or self.gradient_window < 1
+        ):
+            raise ValueError(f"gradient_window must be an integer >= 1 or None, got {self.gradient_window!r}")
 
 
 class Metrics(NamedTuple):
@@ -434,8 +443,13 @@ class Fitness:
         data0 = mjx.make_data(model).replace(
             qpos=jnp.asarray(task.home_qpos, jnp.float32), ctrl=jnp.asarray(task.home_ctrl, jnp.float32)
         )
-        inputs = (jnp.asarray(self._weights[1:]), jnp.asarray(self._window[1:]))
+        inputs = (
+            jnp.asarray(self._weights[1:]),
+            jnp.asarray(self._window[1:]),
+            jnp.arange(task.num_steps),
+        )
         sub = task.n_substeps
+        cut_every = self.options.gradient_window
 
         def physics(data):
             if sub == 1:
@@ -445,7 +459,10 @@ class Fitness:
         def member(ctrl_seq, acc0):
             def step(carry, inputs):
                 data, acc = carry
-                u, w, win = inputs
+                u, w, win, i = inputs
+                if cut_every is not None:  # truncated backpropagation: no gradient into earlier windows
+                    frozen = jax.lax.stop_gradient(data)
+                    data = jax.tree.map(lambda f, d: jnp.where(i % cut_every == 0, f, d), frozen, data)
                 data = physics(data.replace(ctrl=u))
                 speed = jnp.max(jnp.abs(data.qvel))
                 acc = self._update(acc, data.qpos, speed, w, win)

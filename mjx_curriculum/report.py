@@ -53,6 +53,35 @@ _STAGE = {
         "min_uprightness": {"type": ["number", "null"], "minimum": -1, "maximum": 1},
         "end_speed": {"type": ["number", "null"], "minimum": 0},
         "restarts": {"type": "integer", "minimum": 0},
+        "refinement": {
+            "type": ["object", "null"],
+            "required": [
+                "accepted",
+                "steps",
+                "score_before",
+                "score_after",
+                "utility_before",
+                "utility_after",
+                "smoothness_before",
+                "smoothness_after",
+                "finite",
+                "grad_norms",
+                "scores",
+                "surrogate",
+                "time_s",
+            ],
+            "properties": {
+                "accepted": {"type": "boolean"},
+                "steps": {"type": "integer", "minimum": 1},
+                "finite": {"type": "boolean"},
+                "smoothness_before": {"type": ["number", "null"], "minimum": 0},
+                "smoothness_after": {"type": ["number", "null"], "minimum": 0},
+                "grad_norms": {"type": "array", "items": {"type": ["number", "null"]}},
+                "scores": {"type": "array", "items": {"type": ["number", "null"]}},
+                "surrogate": {"type": "array", "items": {"type": ["number", "null"]}},
+                "time_s": {"type": "number", "minimum": 0},
+            },
+        },
     },
 }
 _RUN = {
@@ -136,6 +165,10 @@ def write_metrics(
     return path
 
 
+def _is_number(x) -> bool:
+    return x is not None and bool(np.isfinite(x))
+
+
 def _plottable(values: np.ndarray) -> np.ndarray:
     # A generation whose every member diverged scores DIVERGED_UTILITY (-1e10): a gap, not a cliff
     # that would flatten every other curve onto the axis.
@@ -155,6 +188,7 @@ def plot_curves(
     fig, ax = plt.subplots(figsize=(8, 4.5))
     if curriculum is not None:
         start = last_label = 0
+        refined = False
         total = max(1, sum(len(st.best_per_generation) for st in curriculum.stages))
         if baseline is not None:
             total = max(total, len(baseline.stages[0].best_per_generation))
@@ -163,6 +197,10 @@ def plot_curves(
             color = "tab:blue" if s.success else "tab:red"
             best = _plottable(s.best_per_generation)
             ax.plot(gens, best, "-", color=color, lw=1.5)
+            r = s.refinement
+            if r is not None and r["accepted"] and _is_number(r["utility_after"]):
+                ax.plot(gens[-1], r["utility_after"], "^", color=color, ms=6)
+                refined = True
             ax.axvline(start + 0.5, color="0.8", lw=0.8, zorder=0)
             # Vertical labels above the axes, skipped where a stage starts too close to the last
             # labelled one: a stage of a few generations is a few pixels wide.
@@ -182,6 +220,8 @@ def plot_curves(
             start += len(s.best_per_generation)
         ax.plot([], [], "-", color="tab:blue", label="curriculum (stage solved)")
         ax.plot([], [], "-", color="tab:red", label="curriculum (stage failed)")
+        if refined:
+            ax.plot([], [], "^", color="0.3", ls="none", label="after gradient refinement")
     if baseline is not None:
         s = baseline.stages[0]
         ax.plot(
@@ -192,6 +232,9 @@ def plot_curves(
             lw=1.2,
             label=f"baseline ({s.env['box_height']:.2f} m box{', solved' if s.success else ''})",
         )
+        r = s.refinement
+        if r is not None and r["accepted"] and _is_number(r["utility_after"]):
+            ax.plot(len(s.best_per_generation), r["utility_after"], "^", color="k", ms=6)
     runs = [r for r in (curriculum, baseline) if r is not None]
     gaps = any(np.any(np.isnan(_plottable(st.best_per_generation))) for r in runs for st in r.stages)
     xlabel = "generation" + ("; above: each stage's box height, m" if curriculum is not None else "")
@@ -227,6 +270,16 @@ def summary_table(result: CurriculumResult) -> str:
         if robust and s.success_rate is not None:
             row += f" {s.robust_utility:>9.2f} {100 * s.success_rate:>9.0f}"
         lines.append(row)
+    for s in result.stages:
+        r = s.refinement
+        if r is not None:
+            lines.append(
+                f"  stage {s.index} refined ({r['steps']} steps, {r['time_s']:.1f} s): J "
+                f"{r['utility_before']:.2f} -> {r['utility_after']:.2f}, smoothness "
+                f"{r['smoothness_before']:.3g} -> {r['smoothness_after']:.3g}, "
+                + ("kept" if r["accepted"] else "not kept")
+                + ("" if r["finite"] else "; stopped at a non-finite gradient")
+            )
     status = (
         "solved"
         if result.solved
