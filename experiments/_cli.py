@@ -162,6 +162,11 @@ def build_parser(task_name: str, description: str) -> argparse.ArgumentParser:
     p.add_argument("--refine-lr", type=float, help="refinement learning rate, knot units (0.01)")
     p.add_argument("--refine-optimizer", help="adam (default) or sgd")
     p.add_argument(
+        "--refine-mode",
+        help="reverse (default: one-iteration surrogate, one backward pass) or forward (exact "
+        "gradient of the MJX utility, one tangent rollout per parameter)",
+    )
+    p.add_argument(
         "--refine-smoothness",
         type=float,
         help="weight of the squared differences of consecutive knots in the refined objective (0)",
@@ -279,6 +284,7 @@ def _refine_config(args, mc):
         "smoothness_weight": args.refine_smoothness,
         "gradient_window": args.refine_window,
         "max_grad_norm": args.refine_clip,
+        "mode": args.refine_mode,
     }
     given = {k: v for k, v in flags.items() if v is not None}
     if not given:
@@ -425,7 +431,8 @@ def main(task_name: str, description: str, argv=None) -> int:
         rc = config.refine
         print(
             f"refine: {rc.steps} {rc.optimizer} steps, lr {rc.learning_rate}, clip {rc.max_grad_norm}, "
-            f"smoothness weight {rc.smoothness_weight}, gradient window {rc.gradient_window}"
+            f"smoothness weight {rc.smoothness_weight}, gradient window {rc.gradient_window}, "
+            f"{rc.mode} mode"
         )
     if not mc.robust.is_nominal(fo):
         print(

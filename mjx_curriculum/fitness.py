@@ -368,7 +368,13 @@ class Fitness:
         # Non-finite knots make a member diverged on both backends (C MuJoCo would
         # otherwise zero a bad ctrl and carry on); its controls become the home pose.
         bad_knots = ~jnp.all(jnp.isfinite(knots), axis=(1, 2))
-        ctrl = self.task.action_to_ctrl(rbf.decode(self.basis, knots))
+        if self.backend == "native":
+            # One member at a time through the same compiled body: a member's controls are then the
+            # same bits whatever the population (a batched product rounds differently per shape, by
+            # up to 1.2e-7 rad, enough to end a chaotic jump elsewhere: benchmarks/NOTES.md item 24).
+            ctrl = jax.lax.map(lambda k: self.task.action_to_ctrl(rbf.decode(self.basis, k)), knots)
+        else:
+            ctrl = self.task.action_to_ctrl(rbf.decode(self.basis, knots))
         home = jnp.asarray(self.task.home_ctrl, ctrl.dtype)
         return jnp.where(bad_knots[:, None, None], home, ctrl), bad_knots, mesh, pop
 
@@ -382,6 +388,10 @@ class Fitness:
     ) -> tuple[jax.Array, jax.Array, jax.Array, jax.Array]:
         """Per-state cost ``||x - g||``, torso height, speed, and non-finite flag."""
         task, opt = self.task, self.options
+        bad = ~jnp.all(jnp.isfinite(qpos), -1) | ~jnp.isfinite(speed) | (speed > opt.max_qvel)
+        # Masked states are computed from a safe stand-in: a non-finite state would otherwise put
+        # NaN into the gradient through the masked branch.
+        qpos = jnp.where(bad[..., None], jnp.asarray(task.home_qpos, qpos.dtype), qpos)
         goal = jnp.asarray(self._goal)
         npos = len(task.goal_position)
         nori = len(task.goal_orientation)
@@ -397,7 +407,6 @@ class Fitness:
             + opt.orientation_weight**2 * ori_sq
             + opt.joint_weight**2 * jnp.sum(jnp.square(joint_err), -1)
         )
-        bad = ~jnp.all(jnp.isfinite(qpos), -1) | ~jnp.isfinite(speed) | (speed > opt.max_qvel)
         cost = jnp.where(bad, 0.0, jnp.minimum(jnp.sqrt(jnp.maximum(sq, 0.0)), COST_CAP))
         height = jnp.where(bad, -jnp.inf, task.torso_position(qpos)[..., -1])
         return cost, height, jnp.where(bad, 0.0, speed), bad
@@ -407,14 +416,19 @@ class Fitness:
     ) -> _Acc:
         task = self.task
         cost, height, speed, bad = self._state_stats(qpos, speed)
-        pos = task.torso_position(jnp.where(bad[..., None], 0.0, qpos))
+        # The torso speed is a diagnostic, not part of the utility: no gradient (the norm's is NaN at
+        # a torso that did not move in float32).
+        pos = task.torso_position(jnp.where(bad[..., None], 0.0, jax.lax.stop_gradient(qpos)))
         torso_speed = jnp.linalg.norm(pos - acc.prev_pos, axis=-1) / task.control_dt
         return _Acc(
             cost=acc.cost + weight * cost,
             max_height=jnp.maximum(acc.max_height, height),
             max_speed=jnp.maximum(acc.max_speed, speed),
             bad=acc.bad | bad,
-            min_up=jnp.minimum(acc.min_up, jnp.where(bad, 1.0, task.uprightness(qpos))),
+            min_up=jnp.minimum(
+                acc.min_up,
+                jnp.where(bad, 1.0, task.uprightness(jnp.where(bad[..., None], task.home_qpos, qpos))),
+            ),
             prev_pos=pos,
             end_speed=jnp.where(window, jnp.maximum(acc.end_speed, torso_speed), acc.end_speed),
             window_ok=acc.window_ok & (~window | task.at_goal(qpos)),

@@ -8,13 +8,17 @@ Adam by default) on
 where ``J`` is the paper's utility and ``S`` the squared differences of
 consecutive knots (a smoother action trajectory has a smaller S).
 
-Two models are involved. The gradient comes from MJX with one constraint-solver
-iteration (reverse mode cannot differentiate MJX's solver ``while_loop``; see
-``FitnessOptions.iterations``), a surrogate of the scoring physics. Every
-iterate is then scored by the run's own fitness (the converged solver, on the
-run's backend), and the best-scoring iterate is what refinement returns: a
-surrogate gradient that does not help the real objective is never accepted.
-A non-finite value or gradient stops the descent at the last good iterate.
+The gradient comes from MJX in one of two modes. ``"reverse"`` (default):
+reverse mode through MJX with one constraint-solver iteration (reverse mode
+cannot differentiate MJX's solver ``while_loop``; see
+``FitnessOptions.iterations``), a surrogate of the scoring physics, one
+backward pass per step. ``"forward"``: forward mode (``jax.jacfwd``) through
+the run's own solver settings, the exact gradient of the MJX utility, at the
+cost of one tangent rollout per parameter (batched, like a population). Every
+iterate is then scored by the run's own fitness (on the run's backend), and the
+best-scoring iterate is what refinement returns: a gradient that does not help
+the real objective is never accepted. A non-finite value or gradient stops the
+descent at the last good iterate.
 
 Long contact-rich horizons make the gradient explode: ``gradient_window``
 cuts it every that many control steps (truncated backpropagation through
@@ -39,8 +43,9 @@ from mjx_curriculum import fitness as fitness_lib
 from mjx_curriculum import robust
 from mjx_curriculum.tasks import EnvParams, Task
 
-__all__ = ["OPTIMIZERS", "RefineConfig", "RefineTrace", "make_refiner", "smoothness"]
+__all__ = ["MODES", "OPTIMIZERS", "RefineConfig", "RefineTrace", "make_refiner", "smoothness"]
 
+MODES = ("reverse", "forward")
 OPTIMIZERS: dict[str, Callable[[float], optax.GradientTransformation]] = {
     "adam": optax.adam,
     "sgd": optax.sgd,
@@ -59,6 +64,8 @@ class RefineConfig:
       smoothness_weight: weight of ``S(k)`` in the refined objective (0: utility only).
       gradient_window: cut the gradient through the physics state every this many
         control steps (truncated backpropagation); default none (the whole episode).
+      mode: ``"reverse"`` (one-iteration surrogate, one backward pass) or
+        ``"forward"`` (exact, one tangent per parameter); see the module docstring.
     """
 
     steps: int = 20
@@ -67,8 +74,11 @@ class RefineConfig:
     max_grad_norm: float = 1.0
     smoothness_weight: float = 0.0
     gradient_window: int | None = None
+    mode: str = "reverse"
 
     def __post_init__(self):
+        if self.mode not in MODES:
+            raise ValueError(f"unknown refine mode {self.mode!r}; valid: {', '.join(MODES)}")
         if not isinstance(self.steps, int) or self.steps < 1:
             raise ValueError(f"refine steps must be an integer >= 1, got {self.steps!r}")
         for name in ("learning_rate", "max_grad_norm"):
@@ -138,14 +148,17 @@ def make_refiner(
       fitness_options: the utility's options (weights, sampling); the surrogate
         takes them with one solver iteration and ``config.gradient_window``.
       scoring: the fitness that scores iterates (default: MJX with ``fitness_options``).
-      surrogate: the differentiable fitness the gradient comes from (default:
-        MJX with ``fitness_options``, one solver iteration, ``config.gradient_window``).
+      surrogate: the differentiable fitness the gradient comes from (default: MJX
+        with ``fitness_options`` and ``config.gradient_window``; in reverse mode
+        with one solver iteration).
     """
     options = fitness_options or fitness_lib.FitnessOptions()
     if not robust.is_nominal(options):
         raise ValueError("refinement supports the nominal fitness only (episodes=1, no noise)")
     if surrogate is None:
-        surrogate_options = dataclasses.replace(options, iterations=1, gradient_window=config.gradient_window)
+        surrogate_options = dataclasses.replace(options, gradient_window=config.gradient_window)
+        if config.mode == "reverse":
+            surrogate_options = dataclasses.replace(surrogate_options, iterations=1)
         surrogate = fitness_lib.make_fitness(task, num_points, "mjx", options=surrogate_options)
     scoring = scoring or fitness_lib.make_fitness(task, num_points, "mjx", options=options)
     optimizer = optax.chain(
@@ -161,7 +174,16 @@ def make_refiner(
         env = EnvParams.of(env)
         knots = jnp.asarray(knots, jnp.float32)
         score0, utility0 = objective(scoring, knots, env)
-        value_and_grad = jax.value_and_grad(lambda k: objective(surrogate, k, env)[0])
+        surrogate_score = lambda k: objective(surrogate, k, env)[0]  # noqa: E731
+        if config.mode == "reverse":
+            value_and_grad = jax.value_and_grad(surrogate_score)
+        else:
+
+            def value_and_grad(k):
+                # One tangent per parameter, batched; the primal rollout is shared by all of them.
+                basis = jnp.eye(k.size, dtype=k.dtype).reshape(k.size, *k.shape)
+                values, tangents = jax.vmap(lambda t: jax.jvp(surrogate_score, (k,), (t,)))(basis)
+                return values[0], tangents.reshape(k.shape)
 
         def step(carry, _):
             params, opt_state, best, ok = carry

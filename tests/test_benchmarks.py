@@ -146,3 +146,19 @@ def test_executable_bytes_is_per_call_not_the_process_peak():
     # Measured after the large one, the small call still reports its own size.
     again = throughput.executable_bytes(jax.jit(f).lower(jnp.zeros(1000)).compile())
     assert small is not None and large > 50 * small and again == small >= 8000
+
+
+def test_refine_study_tiny(tmp_path):
+    from benchmarks import refine_study
+
+    knots = tmp_path / "k.npz"
+    np.savez(knots, k=np.full((5, 6), 0.1, np.float32))
+    out = tmp_path / "r.json"
+    args = ["--task", "half_cheetah_jump", "--knots", f"{knots}:k", "--height", "0.0", "--duration", "0.04"]
+    args += ["--windows", "2", "--steps", "2", "--out", str(out)]
+    assert refine_study.main(args) == 0
+    row = json.loads(out.read_text())["rows"][0]
+    assert row["window"] == "2" and len(row["grad_norms"]) == 2 and row["finite"]
+    assert row["utility_after"] >= row["utility_before"]
+    assert refine_study.main(["--knots", f"{knots}:missing", "--height", "0", "--out", str(out)]) == 2
+    assert refine_study.main([*args[:-2], "--windows", "0", "--out", str(out)]) == 2

@@ -224,3 +224,16 @@ def test_backends_agree_holding_home_for_full_episode(laikago):
     np.testing.assert_allclose(mjx_m.final_qpos, nat_m.final_qpos, atol=QPOS_TOL)
     np.testing.assert_allclose(mjx_m.utility, nat_m.utility, rtol=UTILITY_RTOL)
     assert abs(float(nat_m.final_position[0, 2]) - 0.48) < 0.05  # still standing after 2000 steps
+
+
+def test_native_member_outcome_does_not_depend_on_the_population(native_fitness):
+    # A member's controls, and so its chaotic rollout, are the same bits alone and in any population:
+    # a search's best must score the same when the stage evaluates it alone.
+    fitness, _ = native_fitness
+    knots = 0.3 * jax.random.normal(jax.random.PRNGKey(11), (24, 20, 6))
+    evaluate = jax.jit(fitness.metrics)
+    batch = evaluate(knots, 0.1)
+    for i in range(0, 24, 5):
+        alone = evaluate(knots[i : i + 1], 0.1)
+        np.testing.assert_array_equal(np.asarray(alone.utility), np.asarray(batch.utility[i : i + 1]))
+        np.testing.assert_array_equal(np.asarray(alone.final_qpos), np.asarray(batch.final_qpos[i : i + 1]))

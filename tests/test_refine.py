@@ -96,6 +96,21 @@ def test_non_finite_gradient_stops_at_the_input(tiny):
     np.testing.assert_array_equal(np.asarray(trace.knots), np.zeros((N, 6)))
 
 
+def test_forward_mode_gradient_equals_reverse_mode(tiny, knots):
+    # Same physics (one solver iteration) for both: the two modes must give the same gradient.
+    options = mc.FitnessOptions(iterations=1)
+    scoring = _Quadratic(TARGET)  # not under test here; an analytic one keeps the compile small
+    traces = [
+        jax.jit(mc.make_refiner(tiny, N, mc.RefineConfig(steps=1, mode=mode), options, scoring=scoring))(
+            knots, mc.EnvParams.of(0.0)
+        )
+        for mode in ("reverse", "forward")
+    ]
+    np.testing.assert_allclose(traces[1].grad_norms, traces[0].grad_norms, rtol=1e-3)
+    np.testing.assert_allclose(traces[1].surrogate, traces[0].surrogate, rtol=1e-6)
+    np.testing.assert_allclose(traces[1].knots, traces[0].knots, atol=1e-6)
+
+
 def test_gradient_window_leaves_values_unchanged(tiny, knots):
     full = mc.make_fitness(tiny, N, "mjx", iterations=1)
     cut = mc.make_fitness(tiny, N, "mjx", iterations=1, gradient_window=2)
@@ -112,6 +127,7 @@ def test_gradient_window_leaves_values_unchanged(tiny, knots):
         ({"smoothness_weight": -0.1}, "smoothness_weight"),
         ({"optimizer": "lbfgs"}, "optimizer"),
         ({"gradient_window": 0}, "gradient_window"),
+        ({"mode": "adjoint"}, "mode"),
     ],
 )
 def test_config_validation(kwargs, match):
