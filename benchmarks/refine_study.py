@@ -27,17 +27,7 @@ import numpy as np
 
 import mjx_curriculum as mc
 from benchmarks.replay import _load
-
-
-def _finite(x):
-    """JSON has no NaN: non-finite numbers become null."""
-    if isinstance(x, float):
-        return x if np.isfinite(x) else None
-    if isinstance(x, dict):
-        return {k: _finite(v) for k, v in x.items()}
-    if isinstance(x, list):
-        return [_finite(v) for v in x]
-    return x
+from mjx_curriculum import report
 
 
 def _range(norms: np.ndarray) -> str:
@@ -150,7 +140,7 @@ def main(argv=None) -> int:
         "rows": rows,
     }
     args.out.parent.mkdir(parents=True, exist_ok=True)
-    args.out.write_text(json.dumps(_finite(result), indent=2))
+    args.out.write_text(json.dumps(report.json_safe(result), indent=2))
     print(f"wrote {args.out}")
     return 0
 

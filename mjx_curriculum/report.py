@@ -15,7 +15,7 @@ import numpy as np
 from mjx_curriculum.curriculum import CurriculumResult
 from mjx_curriculum.fitness import DIVERGED_UTILITY
 
-__all__ = ["METRICS_SCHEMA", "plot_curves", "summary_table", "write_metrics"]
+__all__ = ["METRICS_SCHEMA", "json_safe", "plot_curves", "summary_table", "write_metrics"]
 
 SCHEMA_VERSION = 1
 
@@ -129,14 +129,14 @@ METRICS_SCHEMA: dict[str, Any] = {
 }
 
 
-def _finite(obj):
-    """JSON has no inf/nan: write them as null."""
+def json_safe(obj):
+    """``obj`` with every non-finite float replaced by None (JSON has no inf or nan: they become null)."""
     if isinstance(obj, float):
         return obj if np.isfinite(obj) else None
     if isinstance(obj, dict):
-        return {k: _finite(v) for k, v in obj.items()}
+        return {k: json_safe(v) for k, v in obj.items()}
     if isinstance(obj, list):
-        return [_finite(v) for v in obj]
+        return [json_safe(v) for v in obj]
     return obj
 
 
@@ -156,7 +156,7 @@ def write_metrics(
         "baseline": baseline.summary() if baseline else None,
     }
     path = folder / "metrics.json"
-    path.write_text(json.dumps(_finite(data), indent=2))
+    path.write_text(json.dumps(json_safe(data), indent=2))
     arrays = {}
     for name, result in (("curriculum", curriculum), ("baseline", baseline)):
         if result is not None:
