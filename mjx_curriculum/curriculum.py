@@ -464,7 +464,7 @@ class _Search:
         mesh = self.fitness._active_mesh()
 
         def generation(carry, i):
-            key, k_ask, k_tell, k_restart = jax.random.split(carry["key"], 4)
+            key, k_ask, k_tell = jax.random.split(carry["key"], 3)
             x, state = self.strategy.ask(k_ask, carry["es"], self.params)
             x = sharding.replicate(x, mesh)
             # The stage's one draw of perturbed episodes (ignored by the nominal fitness).
@@ -478,7 +478,8 @@ class _Search:
             if self.config.restart_patience is not None:
                 # A stagnating search starts again around the best it found (it may have drifted away).
                 restart = stall >= self.config.restart_patience
-                fresh = self.strategy.init(k_restart, best_x, self.restart_params)
+                # A key of its own, derived so that runs without restarts keep their random stream.
+                fresh = self.strategy.init(jax.random.fold_in(k_tell, 1), best_x, self.restart_params)
                 new_state = jax.tree.map(
                     lambda f, s: jnp.where(restart, f, s).astype(s.dtype), fresh, new_state
                 )
