@@ -418,9 +418,8 @@ class _Search:
         self.robust = not robust_lib.is_nominal(fitness.options)
         self.evaluate_episodes = jax.jit(fitness.episode_metrics)
         self.refiner = None
-        if (
-            config.refine is not None
-        ):  # scored by this run's own fitness, so the guard compares like with like
+        # Scored by this run's own fitness, so the guard compares like with like.
+        if config.refine is not None:
             self.refiner = jax.jit(
                 refine_lib.make_refiner(
                     task, config.num_points, config.refine, config.fitness_options, scoring=fitness

@@ -416,8 +416,8 @@ class Fitness:
     ) -> _Acc:
         task = self.task
         cost, height, speed, bad = self._state_stats(qpos, speed)
-        # The torso speed is a diagnostic, not part of the utility: no gradient (the norm's is NaN at
-        # a torso that did not move in float32).
+        # The torso speed is a diagnostic, not part of the utility: no gradient (a norm has none at
+        # zero motion).
         pos = task.torso_position(jnp.where(bad[..., None], 0.0, jax.lax.stop_gradient(qpos)))
         torso_speed = jnp.linalg.norm(pos - acc.prev_pos, axis=-1) / task.control_dt
         return _Acc(
