@@ -129,8 +129,32 @@ def build_parser(task_name: str, description: str) -> argparse.ArgumentParser:
     p.add_argument("--height-noise", type=float, help="box height perturbation of each episode, +- m")
     p.add_argument("--friction-noise", type=float, help="relative friction perturbation, +- (e.g. 0.05)")
     p.add_argument("--force-noise", type=float, help="relative actuator force-limit perturbation, +-")
+    p.add_argument("--mass-noise", type=float, help="relative torso mass (and inertia) perturbation, +-")
     p.add_argument("--robust-score", help="mean (default) or quantile of a member's episode utilities")
     p.add_argument("--robust-quantile", type=float, help="the quantile for --robust-score quantile (0.25)")
+    p.add_argument(
+        "--no-check",
+        action="store_true",
+        help="skip the check of each stage's best (a replay in C MuJoCo and --check-episodes "
+        "perturbed episodes; on by default, it only measures)",
+    )
+    p.add_argument(
+        "--check-episodes",
+        type=int,
+        help="perturbed episodes in each stage's check (default 16; 0: the replay only)",
+    )
+    p.add_argument(
+        "--check-height-noise", type=float, help="the check's box height perturbation, +- m (0.01)"
+    )
+    p.add_argument(
+        "--check-friction-noise", type=float, help="the check's relative friction perturbation (0.05)"
+    )
+    p.add_argument(
+        "--check-force-noise", type=float, help="the check's relative force-limit perturbation (0.05)"
+    )
+    p.add_argument(
+        "--check-mass-noise", type=float, help="the check's relative torso mass perturbation (0.05)"
+    )
     p.add_argument("--sample", help="states in the utility: knots (default, the paper) or every_step")
     p.add_argument(
         "--init-from",
@@ -215,6 +239,7 @@ def resolve_config(args, task, mc):
         if args.checkpoint_every is not None
         else preset.get("checkpoint_every"),
         "refine": _refine_config(args, mc),
+        "check": _check_config(args, mc),
         "restart_patience": args.restart_patience,
         "restart_sigma": args.restart_sigma,
         "fitness_options": _fitness_options(args, mc, preset.get("fitness", {}).get(task.name, {})),
@@ -265,6 +290,7 @@ def _fitness_options(args, mc, defaults):
         "height_noise": args.height_noise,
         "friction_noise": args.friction_noise,
         "force_noise": args.force_noise,
+        "mass_noise": args.mass_noise,
         "robust_score": args.robust_score,
         "robust_quantile": args.robust_quantile,
         "sample": args.sample,
@@ -291,6 +317,25 @@ def _refine_config(args, mc):
         return None
     try:
         return mc.RefineConfig(**given)
+    except ValueError as e:
+        _fail(str(e))
+
+
+def _check_config(args, mc):
+    flags = {
+        "episodes": args.check_episodes,
+        "height_noise": args.check_height_noise,
+        "friction_noise": args.check_friction_noise,
+        "force_noise": args.check_force_noise,
+        "mass_noise": args.check_mass_noise,
+    }
+    given = {k: v for k, v in flags.items() if v is not None}
+    if args.no_check:
+        if given:
+            _fail("--no-check cannot be combined with --check-* options")
+        return None
+    try:
+        return mc.CheckConfig(**given)
     except ValueError as e:
         _fail(str(e))
 
@@ -437,8 +482,15 @@ def main(task_name: str, description: str, argv=None) -> int:
     if not mc.robust.is_nominal(fo):
         print(
             f"robust: {fo.episodes} episodes per member, box height +-{fo.height_noise} m, friction "
-            f"+-{fo.friction_noise}, force +-{fo.force_noise}; score {fo.robust_score}"
-            + (f" {fo.robust_quantile}" if fo.robust_score == "quantile" else "")
+            f"+-{fo.friction_noise}, force +-{fo.force_noise}, torso mass +-{fo.mass_noise}; "
+            f"score {fo.robust_score}" + (f" {fo.robust_quantile}" if fo.robust_score == "quantile" else "")
+        )
+    if config.check is not None:
+        ck = config.check
+        print(
+            f"check of each stage's best: replay in C MuJoCo {ck.replay}; {ck.episodes} perturbed "
+            f"episodes (box height +-{ck.height_noise} m, friction +-{ck.friction_noise}, force "
+            f"+-{ck.force_noise}, torso mass +-{ck.mass_noise}; seed {ck.seed})"
         )
     print(f"output {out}")
     bar = _ProgressBar(population * fo.episodes * task.num_steps * task.n_substeps)
@@ -466,9 +518,10 @@ def main(task_name: str, description: str, argv=None) -> int:
         )
         return 130
     report.write_metrics(out, task.name, jax.devices()[0].device_kind, curriculum, baseline)
-    report.plot_curves(
-        out / "curves.png", curriculum, baseline, title=f"{task.name}: curriculum vs direct CMA-ES"
+    runs = " vs ".join(
+        n for n, r in (("curriculum", curriculum), ("direct CMA-ES", baseline)) if r is not None
     )
+    report.plot_curves(out / "curves.png", curriculum, baseline, title=f"{task.name}: {runs}")
     files = ["config.json", "metrics.json", "best_knots.npz", "curves.png"]
     if not args.no_video:
         fitness = mc.make_fitness(task, config.num_points, config.backend, options=config.fitness_options)

@@ -1,6 +1,7 @@
 """mjx_curriculum: curricular policy search for box jumping with MuJoCo-MJX and CMA-ES."""
 
-from mjx_curriculum import checkpoint, rbf, refine, robust, tasks
+from mjx_curriculum import check, checkpoint, rbf, refine, robust, tasks
+from mjx_curriculum.check import CheckConfig, make_check
 from mjx_curriculum.curriculum import (
     STRATEGIES,
     CurriculumConfig,
@@ -30,6 +31,7 @@ __version__ = "0.1.0"
 __all__ = [
     "DIVERGED_UTILITY",
     "STRATEGIES",
+    "CheckConfig",
     "CurriculumConfig",
     "CurriculumResult",
     "EnvAxis",
@@ -44,12 +46,14 @@ __all__ = [
     "RefineTrace",
     "StageResult",
     "Task",
+    "check",
     "checkpoint",
     "decode",
     "default_backend",
     "default_population",
     "interpolation_matrix",
     "make_basis",
+    "make_check",
     "make_fitness",
     "make_refiner",
     "rbf",

@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import atexit
 import copy
+import dataclasses
 import os
 import threading
 
@@ -50,14 +51,10 @@ class _Runner:
         mujoco.mj_getState(self.model, data, self.initial_state, spec)
         self.pool = mujoco.rollout.Rollout(nthread=self.nthread)
 
-    def run(self, ctrl: np.ndarray, env: tuple[float, float, float]) -> tuple[np.ndarray, np.ndarray]:
+    def run(self, ctrl: np.ndarray, env: tuple[float, ...]) -> tuple[np.ndarray, np.ndarray]:
         """Roll out ``ctrl`` ``(pop, steps, nu)``; return qpos ``(pop, steps, nq)`` and max|qvel| ``(pop, steps)``."""
         task, model = self.task, self.model
-        tasks_lib.apply_env_host(
-            model,
-            tasks_lib.EnvParams(box_height=env[0], friction_scale=env[1], force_scale=env[2]),
-            task,
-        )
+        tasks_lib.apply_env_host(model, tasks_lib.EnvParams(*env), task)
         sub = task.n_substeps
         pop, steps, _ = ctrl.shape
         nq, nv = model.nq, model.nv
@@ -97,13 +94,8 @@ def rollout(task: tasks_lib.Task, ctrl: jax.Array, env: tasks_lib.EnvParams) -> 
         jax.ShapeDtypeStruct((pop, steps, nq), jnp.float32),
         jax.ShapeDtypeStruct((pop, steps), jnp.float32),
     )
-    env_vec = jnp.stack(
-        [
-            jnp.asarray(env.box_height, jnp.float32),
-            jnp.asarray(env.friction_scale, jnp.float32),
-            jnp.asarray(env.force_scale, jnp.float32),
-        ]
-    )
+    # In EnvParams' field order.
+    env_vec = jnp.stack([jnp.asarray(getattr(env, f.name), jnp.float32) for f in dataclasses.fields(env)])
 
     def host(ctrl_np, env_np):
         runner = _runner(task)

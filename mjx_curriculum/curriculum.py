@@ -40,6 +40,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
+from mjx_curriculum import check as check_lib
 from mjx_curriculum import checkpoint as ckpt_lib
 from mjx_curriculum import fitness as fitness_lib
 from mjx_curriculum import refine as refine_lib
@@ -135,6 +136,10 @@ class CurriculumConfig:
       restart_sigma: step size of a restart, knot units; default ``sigma``.
       refine: a :class:`~mjx_curriculum.refine.RefineConfig` to refine each
         stage's best by gradient ascent after CMA-ES; default none (off).
+      check: a :class:`~mjx_curriculum.check.CheckConfig`: each stage's best
+        (and the baseline's) is replayed in C MuJoCo and rolled out in
+        perturbed episodes, and the outcome reported; default none (off). It
+        measures only: the search and the checkpoint fingerprint ignore it.
       fitness_options: a :class:`~mjx_curriculum.fitness.FitnessOptions`.
     """
 
@@ -157,6 +162,7 @@ class CurriculumConfig:
     restart_patience: int | None = None
     restart_sigma: float | None = None
     refine: refine_lib.RefineConfig | None = None
+    check: check_lib.CheckConfig | None = None
     fitness_options: fitness_lib.FitnessOptions = dataclasses.field(
         default_factory=fitness_lib.FitnessOptions
     )
@@ -262,6 +268,8 @@ class CurriculumConfig:
         d["fitness_options"] = fitness_lib.FitnessOptions(**d.get("fitness_options", {}))
         if d.get("refine") is not None:
             d["refine"] = refine_lib.RefineConfig(**d["refine"])
+        if d.get("check") is not None:
+            d["check"] = check_lib.CheckConfig(**d["check"])
         if d.get("heights") is not None:
             d["heights"] = tuple(d["heights"])
         return cls(**d)
@@ -308,6 +316,7 @@ class StageResult:
     end_speed: float | None = None  # largest torso speed over the end window (Task.settle_time), m/s
     restarts: int = 0  # strategy restarts within the stage (CurriculumConfig.restart_patience)
     refinement: dict[str, Any] | None = None  # what gradient refinement did (CurriculumConfig.refine)
+    check: dict[str, Any] | None = None  # replay and perturbed episodes (CurriculumConfig.check)
 
     def summary(self) -> dict[str, Any]:
         return {
@@ -329,6 +338,7 @@ class StageResult:
             "end_speed": self.end_speed,
             "restarts": self.restarts,
             "refinement": self.refinement,
+            "check": self.check,
         }
 
 
@@ -575,7 +585,14 @@ def _run(
         config_dict["initial_knots"] = start_knots.tolist()
     checkpointer = None
     if checkpoint_dir is not None:
-        checkpointer = ckpt_lib.Checkpointer(Path(checkpoint_dir), ckpt_lib.fingerprint(config_dict))
+        # The check only measures: a resumed run may add or change it.
+        searched = {k: v for k, v in config_dict.items() if k != "check"}
+        checkpointer = ckpt_lib.Checkpointer(Path(checkpoint_dir), ckpt_lib.fingerprint(searched))
+    checker = None
+    if config.check is not None:
+        checker = check_lib.make_check(
+            task, config.num_points, fitness.backend, config.fitness_options, config.check
+        )
 
     root = jax.random.PRNGKey(config.seed)
 
@@ -699,6 +716,8 @@ def _run(
                     restarts=int(carry["restarts"]),
                     refinement=refinement,
                     wall_time=time.perf_counter() - stage_t0,
+                    # After the stage's clock: the check is not part of its time to solve.
+                    check=None if checker is None else checker(best_knots, env, stage),
                     **_episode_summary(search, best_knots, env, config.seed, stage),
                 )
                 stage_results.append(result)
@@ -846,6 +865,7 @@ def _stage_from_json(d: dict[str, Any]) -> StageResult:
         end_speed=d.get("end_speed"),
         restarts=d.get("restarts", 0),
         refinement=d.get("refinement"),
+        check=d.get("check"),
     )
 
 

@@ -86,6 +86,7 @@ class FitnessOptions:
       height_noise: box height perturbation, m (uniform in +-this).
       friction_noise: relative friction perturbation (uniform in +-this, < 1).
       force_noise: relative actuator force-limit perturbation (uniform in +-this, < 1).
+      mass_noise: relative torso mass (and inertia) perturbation (uniform in +-this, < 1).
       robust_score: ``"mean"`` or ``"quantile"`` of a member's R utilities.
       robust_quantile: the quantile for ``robust_score="quantile"``, in [0, 1]
         (0 is the worst episode).
@@ -110,6 +111,7 @@ class FitnessOptions:
     height_noise: float = 0.0
     friction_noise: float = 0.0
     force_noise: float = 0.0
+    mass_noise: float = 0.0
     robust_score: Literal["mean", "quantile"] = "mean"
     robust_quantile: float = 0.25
     gradient_window: int | None = None
@@ -140,7 +142,7 @@ class FitnessOptions:
             raise ValueError(f"episodes must be an integer >= 1, got {self.episodes!r}")
         if not (np.isfinite(self.height_noise) and self.height_noise >= 0):
             raise ValueError(f"height_noise must be finite and >= 0, got {self.height_noise}")
-        for name in ("friction_noise", "force_noise"):
+        for name in ("friction_noise", "force_noise", "mass_noise"):
             value = getattr(self, name)
             if not (np.isfinite(value) and 0 <= value < 1):
                 raise ValueError(f"{name} must be in [0, 1), got {value}")

@@ -82,6 +82,51 @@ _STAGE = {
                 "time_s": {"type": "number", "minimum": 0},
             },
         },
+        "check": {
+            "type": ["object", "null"],
+            "required": ["replay", "perturbed", "time_s"],
+            "properties": {
+                "replay": {
+                    "type": ["object", "null"],
+                    "required": ["success", "utility", "goal_distance", "end_speed", "diverged"],
+                    "properties": {
+                        "success": {"type": "boolean"},
+                        "utility": {"type": ["number", "null"]},
+                        "goal_distance": {"type": ["number", "null"], "minimum": 0},
+                        "end_speed": {"type": ["number", "null"], "minimum": 0},
+                        "diverged": {"type": "boolean"},
+                    },
+                },
+                "perturbed": {
+                    "type": ["object", "null"],
+                    "required": [
+                        "episodes",
+                        "success_rate",
+                        "mean_utility",
+                        "min_utility",
+                        "diverged",
+                        "height_noise",
+                        "friction_noise",
+                        "force_noise",
+                        "mass_noise",
+                        "seed",
+                    ],
+                    "properties": {
+                        "episodes": {"type": "integer", "minimum": 1},
+                        "success_rate": {"type": "number", "minimum": 0, "maximum": 1},
+                        "mean_utility": {"type": ["number", "null"]},
+                        "min_utility": {"type": ["number", "null"]},
+                        "diverged": {"type": "integer", "minimum": 0},
+                        "height_noise": {"type": "number", "minimum": 0},
+                        "friction_noise": {"type": "number", "minimum": 0},
+                        "force_noise": {"type": "number", "minimum": 0},
+                        "mass_noise": {"type": "number", "minimum": 0},
+                        "seed": {"type": "integer"},
+                    },
+                },
+                "time_s": {"type": "number", "minimum": 0},
+            },
+        },
     },
 }
 _RUN = {
@@ -218,8 +263,11 @@ def plot_curves(
                 )
                 last_label = start
             start += len(s.best_per_generation)
-        ax.plot([], [], "-", color="tab:blue", label="curriculum (stage solved)")
-        ax.plot([], [], "-", color="tab:red", label="curriculum (stage failed)")
+        # Legend entries for the colours drawn only.
+        if any(s.success for s in curriculum.stages):
+            ax.plot([], [], "-", color="tab:blue", label="curriculum (stage solved)")
+        if not all(s.success for s in curriculum.stages):
+            ax.plot([], [], "-", color="tab:red", label="curriculum (stage failed)")
         if refined:
             ax.plot([], [], "^", color="0.3", ls="none", label="after gradient refinement")
     if baseline is not None:
@@ -251,10 +299,14 @@ def plot_curves(
 
 def summary_table(result: CurriculumResult) -> str:
     """One screen: stage, height, best utility, solved, generations, time, goal distance, end speed
-    (the torso's largest over the settle window, m/s) (and, with perturbed
-    episodes, the robust score and success rate over a held-out draw of them)."""
+    (the torso's largest over the settle window, m/s); with perturbed episodes in
+    the objective, the robust score and success rate over a held-out draw of them;
+    with a check (``CurriculumConfig.check``), whether the C replay succeeds and
+    the success rate over the check's perturbed episodes."""
     robust = any(s.success_rate is not None for s in result.stages)
+    checked = any(s.check is not None for s in result.stages)
     extra = f" {'robust J':>9} {'success %':>9}" if robust else ""
+    extra += f" {'replay':>6} {'perturbed %':>11}" if checked else ""
     lines = [
         f"{result.run} ({result.backend}, population {result.population})",
         f"{'stage':>5} {'height m':>9} {'best J':>10} {'solved':>7} {'gens':>6} {'time s':>8} {'goal dist m':>11}"
@@ -269,6 +321,11 @@ def summary_table(result: CurriculumResult) -> str:
         )
         if robust and s.success_rate is not None:
             row += f" {s.robust_utility:>9.2f} {100 * s.success_rate:>9.0f}"
+        if checked:
+            replay = (s.check or {}).get("replay")
+            perturbed = (s.check or {}).get("perturbed")
+            row += f" {('yes' if replay['success'] else 'no') if replay else '-':>6}"
+            row += f" {100 * perturbed['success_rate']:>11.0f}" if perturbed else f" {'-':>11}"
         lines.append(row)
     for s in result.stages:
         r = s.refinement

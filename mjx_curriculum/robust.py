@@ -12,7 +12,8 @@ drawn uniformly from ``[-1, 1]`` times the option's scale:
 
 - box height: ``+ height_noise`` m (clipped to the task's range);
 - friction: ``x (1 + friction_noise * u)``;
-- actuator force limits: ``x (1 + force_noise * u)``.
+- actuator force limits: ``x (1 + force_noise * u)``;
+- torso mass and inertia: ``x (1 + mass_noise * u)``.
 
 All members of one call share the R environments (common random numbers:
 the ranking compares knots, not luck). The draws depend on ``key`` only; the
@@ -34,7 +35,7 @@ SCORES = ("mean", "quantile")
 def is_nominal(options) -> bool:
     """True when ``options`` ask for the single unperturbed episode (the paper's fitness)."""
     return options.episodes == 1 and not (
-        options.height_noise or options.friction_noise or options.force_noise
+        options.height_noise or options.friction_noise or options.force_noise or options.mass_noise
     )
 
 
@@ -49,6 +50,7 @@ def episode_envs(key: jax.Array, env: EnvParams, options, max_box_height: float)
     """
     r = options.episodes
     k_height, k_friction, k_force = jax.random.split(key, 3)
+    k_mass = jax.random.fold_in(key, 3)  # apart from the split: the older draws stay as they were
 
     def draw(k):
         return jax.random.uniform(k, (r,), jnp.float32, minval=-1.0, maxval=1.0)
@@ -59,6 +61,7 @@ def episode_envs(key: jax.Array, env: EnvParams, options, max_box_height: float)
         friction_scale=jnp.asarray(env.friction_scale, jnp.float32)
         * (1.0 + options.friction_noise * draw(k_friction)),
         force_scale=jnp.asarray(env.force_scale, jnp.float32) * (1.0 + options.force_noise * draw(k_force)),
+        mass_scale=jnp.asarray(env.mass_scale, jnp.float32) * (1.0 + options.mass_noise * draw(k_mass)),
     )
 
 

@@ -42,11 +42,14 @@ class EnvParams:
       box_height: obstacle height, m; 0 is flat ground.
       friction_scale: multiplies the floor's and obstacle's sliding friction.
       force_scale: multiplies every actuator's force limit.
+      mass_scale: multiplies the torso body's mass and rotational inertia (a
+        payload; the legs keep theirs).
     """
 
     box_height: jax.Array | float = 0.0
     friction_scale: jax.Array | float = 1.0
     force_scale: jax.Array | float = 1.0
+    mass_scale: jax.Array | float = 1.0
 
     @classmethod
     def of(cls, env: EnvParams | float | jax.Array) -> EnvParams:
@@ -132,6 +135,7 @@ class Task:
         key = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_KEY, C.HOME_KEY)
         box = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_GEOM, C.OBSTACLE_GEOM)
         floor = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_GEOM, C.FLOOR_GEOM)
+        torso = int(m.site_bodyid[mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_SITE, C.TORSO_SITE)])
         return {
             "key": key,
             "box": box,
@@ -140,6 +144,9 @@ class Task:
             "box_size": np.array(m.geom_size[box]),
             "friction": np.array(m.geom_friction[[floor, box], 0]),
             "forcerange": np.array(m.actuator_forcerange),
+            "torso_body": torso,
+            "torso_mass": float(m.body_mass[torso]),
+            "torso_inertia": np.array(m.body_inertia[torso]),
         }
 
     # ---- geometry ---------------------------------------------------------------------
@@ -297,6 +304,7 @@ class Task:
             ("box_height", 0.0, self.max_box_height),
             ("friction_scale", 0.0, None),
             ("force_scale", 0.0, None),
+            ("mass_scale", 0.0, None),
         ):
             value = getattr(env, field)
             if isinstance(value, jax.core.Tracer):
@@ -342,7 +350,17 @@ def with_env(model: mjx.Model, env: EnvParams | float, task: Task) -> mjx.Model:
     friction = jnp.asarray(ids["friction"], dtype) * jnp.asarray(env.friction_scale, dtype)
     geom_friction = model.geom_friction.at[jnp.array([ids["floor"], ids["box"]]), 0].set(friction)
     forcerange = jnp.asarray(ids["forcerange"], dtype) * jnp.asarray(env.force_scale, dtype)
-    return model.replace(geom_friction=geom_friction, actuator_forcerange=forcerange)
+    # The derived constants (subtree masses, invweight0) stay the base model's, as they do when the
+    # C model's body_mass is edited in place: both backends then simulate the same system.
+    torso, mass_scale = ids["torso_body"], jnp.asarray(env.mass_scale, dtype)
+    body_mass = model.body_mass.at[torso].set(ids["torso_mass"] * mass_scale)
+    body_inertia = model.body_inertia.at[torso].set(jnp.asarray(ids["torso_inertia"], dtype) * mass_scale)
+    return model.replace(
+        geom_friction=geom_friction,
+        actuator_forcerange=forcerange,
+        body_mass=body_mass,
+        body_inertia=body_inertia,
+    )
 
 
 def apply_env_host(model: mujoco.MjModel, env: EnvParams, task: Task) -> None:
@@ -356,6 +374,8 @@ def apply_env_host(model: mujoco.MjModel, env: EnvParams, task: Task) -> None:
     model.geom_aabb[ids["box"], 3:] = model.geom_size[ids["box"]]
     model.geom_friction[[ids["floor"], ids["box"]], 0] = ids["friction"] * float(env.friction_scale)
     model.actuator_forcerange[:] = ids["forcerange"] * float(env.force_scale)
+    model.body_mass[ids["torso_body"]] = ids["torso_mass"] * float(env.mass_scale)
+    model.body_inertia[ids["torso_body"]] = ids["torso_inertia"] * float(env.mass_scale)
 
 
 def with_solver(task: Task, iterations: int | None = None, ls_iterations: int | None = None) -> Task:

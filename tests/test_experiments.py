@@ -50,6 +50,10 @@ def test_end_to_end_outputs(run_folder):
     metrics = json.loads((run_folder / "metrics.json").read_text())
     jsonschema.validate(metrics, report.METRICS_SCHEMA)
     assert metrics["curriculum"]["run"] == "curriculum" and metrics["baseline"]["run"] == "baseline"
+    # The check is on by default: every stage's best was replayed and perturbed.
+    for s in [*stages, *metrics["baseline"]["stages"]]:
+        assert s["check"]["replay"]["utility"] == pytest.approx(s["best_utility"], abs=1e-4)
+        assert s["check"]["perturbed"]["episodes"] == 16
     knots = np.load(run_folder / "best_knots.npz")
     assert knots["curriculum_stage0_best_knots"].shape == (20, 6)
     config = json.loads((run_folder / "config.json").read_text())
@@ -95,6 +99,10 @@ def test_cheetah_command_runs(tmp_path):
         (["--generations", "many"], "invalid int value"),
         (["--orientation-weight", "-1"], "orientation_weight"),
         (["--sample", "sometimes"], "sample"),
+        (["--check-episodes", "-1"], "check episodes"),
+        (["--check-mass-noise", "1.5"], "check mass_noise"),
+        (["--no-check", "--check-episodes", "4"], "--no-check cannot"),
+        (["--mass-noise", "-0.1"], "mass_noise"),
     ],
 )
 def test_bad_input_exits_2_with_one_line(tmp_path, capsys, extra, message):

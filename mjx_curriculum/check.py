@@ -1,0 +1,156 @@
+"""Does a found jump survive replay and perturbation?
+
+An open-loop jump found in one deterministic simulation can be brittle: the
+same controls replayed on another backend, or in a box a few millimetres
+taller, can end somewhere else (docs/RESULTS.md). :func:`make_check` builds
+the measurement that each stage's best (and the baseline's) gets when
+``CurriculumConfig.check`` is set, whatever the search optimised:
+
+- **replay**: the knots rolled out once more in MuJoCo's C engine in float64
+  (the native backend), in the nominal environment. For a run scored by the
+  native backend this repeats the stage's own evaluation; for an MJX run it
+  is the question a user who opens the result in MuJoCo's viewer asks.
+- **perturbed**: R episodes on the run's own backend, each in the nominal
+  environment with the box height, friction and actuator force limits
+  perturbed (uniform draws, ``mjx_curriculum.robust``). The draws come from
+  ``CheckConfig.seed`` and the stage index only, not from the run's seed, so
+  runs with different seeds or objectives are checked on the same episodes.
+
+Both use the run's utility options and the task's success test.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import time
+from typing import Any
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from mjx_curriculum import fitness as fitness_lib
+from mjx_curriculum.tasks import EnvParams, Task
+
+__all__ = ["CheckConfig", "make_check"]
+
+# Keeps the check's draws apart from the search's (seed-derived) episode keys.
+_KEY_SALT = 0x636865
+
+
+@dataclasses.dataclass(frozen=True)
+class CheckConfig:
+    """How each stage's best is checked (``CurriculumConfig.check``).
+
+    Attributes:
+      episodes: R, perturbed episodes per check (0: no perturbed check).
+      height_noise: box height perturbation, m (uniform in +-this).
+      friction_noise: relative friction perturbation (uniform in +-this, < 1).
+      force_noise: relative actuator force-limit perturbation (uniform in +-this, < 1).
+      mass_noise: relative torso mass (and inertia) perturbation (uniform in +-this, < 1).
+      replay: also replay the knots in C MuJoCo (float64) in the nominal environment.
+      seed: the perturbed episodes' seed (independent of the run's seed).
+    """
+
+    episodes: int = 16
+    height_noise: float = 0.01
+    friction_noise: float = 0.05
+    force_noise: float = 0.05
+    mass_noise: float = 0.05
+    replay: bool = True
+    seed: int = 0
+
+    def __post_init__(self):
+        if not isinstance(self.episodes, int) or isinstance(self.episodes, bool) or self.episodes < 0:
+            raise ValueError(f"check episodes must be an integer >= 0, got {self.episodes!r}")
+        if not (np.isfinite(self.height_noise) and self.height_noise >= 0):
+            raise ValueError(f"check height_noise must be finite and >= 0, got {self.height_noise}")
+        for name in ("friction_noise", "force_noise", "mass_noise"):
+            value = getattr(self, name)
+            if not (np.isfinite(value) and 0 <= value < 1):
+                raise ValueError(f"check {name} must be in [0, 1), got {value}")
+        if not isinstance(self.seed, int):
+            raise ValueError(f"check seed must be an integer, got {self.seed!r}")
+        if self.episodes == 0 and not self.replay:
+            raise ValueError("a check with episodes=0 and replay=False checks nothing; use check=None")
+
+    def key(self, stage: int) -> jax.Array:
+        """The perturbed episodes' key for ``stage``."""
+        return jax.random.fold_in(jax.random.fold_in(jax.random.PRNGKey(self.seed), _KEY_SALT), stage)
+
+
+def make_check(
+    task: Task,
+    num_points: int,
+    backend: str,
+    options: fitness_lib.FitnessOptions,
+    config: CheckConfig,
+):
+    """Build ``check(knots, env, stage) -> dict`` for one set of knots ``(N, action_dim)``.
+
+    Args:
+      task: the run's task.
+      num_points: N.
+      backend: the run's backend (``"mjx"`` or ``"native"``), for the perturbed episodes.
+      options: the run's utility options; their own episodes and noise are
+        replaced by the check's.
+      config: a :class:`CheckConfig`.
+
+    Returns:
+      A function whose dict (see ``docs/outputs.md``, ``check``) holds
+      ``replay`` (or None) and ``perturbed`` (or None). Each part is one jitted
+      call, compiled once; the environment is data.
+    """
+    nominal = dataclasses.replace(
+        options, episodes=1, height_noise=0.0, friction_noise=0.0, force_noise=0.0, mass_noise=0.0
+    )
+    replay = None
+    if config.replay:
+        replay = jax.jit(fitness_lib.make_fitness(task, num_points, "native", options=nominal).metrics)
+    perturbed = None
+    if config.episodes > 0:
+        noisy = dataclasses.replace(
+            nominal,
+            episodes=config.episodes,
+            height_noise=config.height_noise,
+            friction_noise=config.friction_noise,
+            force_noise=config.force_noise,
+            mass_noise=config.mass_noise,
+            robust_score="mean",
+        )
+        perturbed = jax.jit(
+            fitness_lib.make_fitness(task, num_points, backend, options=noisy).episode_metrics
+        )
+
+    def check(knots: Any, env: EnvParams, stage: int) -> dict[str, Any]:
+        t0 = time.perf_counter()
+        knots = jnp.asarray(knots, jnp.float32)[None]
+        out: dict[str, Any] = {"replay": None, "perturbed": None}
+        if replay is not None:
+            m = replay(knots, env)
+            out["replay"] = {
+                "success": bool(m.success[0]),
+                "utility": float(m.utility[0]),
+                "goal_distance": float(m.goal_distance[0]),
+                "end_speed": float(m.end_speed[0]),
+                "diverged": bool(m.diverged[0]),
+            }
+        if perturbed is not None:
+            em = perturbed(knots, env, config.key(stage))
+            utility = np.asarray(em.utility[:, 0], np.float64)
+            out["perturbed"] = {
+                "episodes": config.episodes,
+                "success_rate": float(em.success_rate[0]),
+                "mean_utility": float(np.mean(utility)),
+                "min_utility": float(np.min(utility)),
+                "diverged": int(np.sum(np.asarray(em.diverged[:, 0]))),
+                "height_noise": config.height_noise,
+                "friction_noise": config.friction_noise,
+                "force_noise": config.force_noise,
+                "mass_noise": config.mass_noise,
+                "seed": config.seed,
+            }
+        out["time_s"] = time.perf_counter() - t0
+        return out
+
+    return check

@@ -1,0 +1,138 @@
+"""The check of a found jump: replay in C MuJoCo and perturbed episodes; the torso-mass perturbation."""
+
+import dataclasses
+import json
+
+import jax
+import jax.numpy as jnp
+import jsonschema
+import numpy as np
+import pytest
+
+import mjx_curriculum as mc
+from mjx_curriculum import report
+from mjx_curriculum import tasks as tasks_lib
+
+
+@pytest.fixture(scope="module")
+def knots():
+    # Large enough that the actuators saturate: force limits and mass then change the motion.
+    return np.asarray(jax.random.normal(jax.random.PRNGKey(5), (20, 6)) * 1.5, np.float32)
+
+
+@pytest.mark.parametrize(
+    "kwargs, match",
+    [
+        (dict(episodes=-1), "episodes"),
+        (dict(episodes=2.5), "episodes"),
+        (dict(height_noise=-0.1), "height_noise"),
+        (dict(friction_noise=1.0), "friction_noise"),
+        (dict(mass_noise=float("nan")), "mass_noise"),
+        (dict(episodes=0, replay=False), "checks nothing"),
+        (dict(seed=1.5), "seed"),
+    ],
+)
+def test_bad_check_config(kwargs, match):
+    with pytest.raises(ValueError, match=match):
+        mc.CheckConfig(**kwargs)
+
+
+def test_noiseless_check_is_the_nominal_fitness(short_cheetah, knots):
+    config = mc.CheckConfig(episodes=2, height_noise=0.0, friction_noise=0.0, force_noise=0.0, mass_noise=0.0)
+    options = mc.FitnessOptions(settle_weight=5.0)
+    check = mc.make_check(short_cheetah, 20, "mjx", options, config)
+    out = check(knots, mc.EnvParams(box_height=0.1), 0)
+    native = mc.make_fitness(short_cheetah, 20, "native", options=options)
+    mjx = mc.make_fitness(short_cheetah, 20, "mjx", options=options)
+    # The replay is the C rollout; the perturbed episodes are on the run's backend (MJX here).
+    assert out["replay"]["utility"] == pytest.approx(float(native(knots[None], 0.1)[0]), abs=1e-6)
+    expected = float(mjx(knots[None], 0.1)[0])
+    assert out["perturbed"]["mean_utility"] == pytest.approx(expected, rel=1e-5)
+    assert out["perturbed"]["min_utility"] == pytest.approx(expected, rel=1e-5)
+    assert out["perturbed"]["episodes"] == 2 and out["time_s"] >= 0
+
+
+def test_check_draws_are_fixed_by_its_seed_and_stage(short_cheetah, knots):
+    config = mc.CheckConfig(episodes=4, height_noise=0.03, force_noise=0.3, mass_noise=0.3)
+    check = mc.make_check(short_cheetah, 20, "native", mc.FitnessOptions(), config)
+    a = check(knots, mc.EnvParams(box_height=0.1), 3)
+    b = check(knots, mc.EnvParams(box_height=0.1), 3)
+    c = check(knots, mc.EnvParams(box_height=0.1), 4)
+    a.pop("time_s"), b.pop("time_s"), c.pop("time_s")
+    assert a == b
+    assert a["perturbed"]["mean_utility"] != c["perturbed"]["mean_utility"]
+    keys = [mc.CheckConfig(seed=s).key(0) for s in (0, 1)]
+    assert not np.array_equal(keys[0], keys[1])
+
+
+def test_mass_scale_moves_the_torso_mass_on_both_backends(short_laikago, knots):
+    env = mc.EnvParams(mass_scale=1.3)
+    model = tasks_lib.with_env(short_laikago.mjx_model, env, short_laikago)
+    torso = short_laikago._ids["torso_body"]
+    base = short_laikago.mj_model.body_mass[torso]
+    assert float(model.body_mass[torso]) == pytest.approx(1.3 * base, rel=1e-6)
+    others = np.delete(np.asarray(model.body_mass), torso)
+    np.testing.assert_allclose(others, np.delete(short_laikago.mj_model.body_mass, torso), rtol=1e-6)
+    with pytest.raises(ValueError, match="mass_scale"):
+        short_laikago.check_env(mc.EnvParams(mass_scale=0.0))
+    # A heavier torso changes the motion, and the two backends agree on how (0.4 s, calm start).
+    calm = jnp.asarray(knots[None] * 0.2)
+    for backend in ("native", "mjx"):
+        f = jax.jit(mc.make_fitness(short_laikago, 20, backend).metrics)
+        light, heavy = f(calm, mc.EnvParams()), f(calm, env)
+        assert float(heavy.final_position[0, 2]) < float(light.final_position[0, 2]) - 1e-3, backend
+        if backend == "native":
+            ref = heavy
+    np.testing.assert_allclose(heavy.final_position, ref.final_position, atol=5e-3)
+
+
+def test_mass_noise_draws_around_the_nominal_mass(short_cheetah):
+    options = mc.FitnessOptions(episodes=8, mass_noise=0.2)
+    envs = mc.robust.episode_envs(jax.random.PRNGKey(0), mc.EnvParams(mass_scale=1.1), options, 0.6)
+    scale = np.asarray(envs.mass_scale)
+    assert np.all(np.abs(scale - 1.1) <= 1.1 * 0.2 + 1e-6) and np.ptp(scale) > 0
+    # Adding the mass draw left the older perturbations' draws as they were.
+    older = dataclasses.replace(options, mass_noise=0.0, force_noise=0.3)
+    with_mass = dataclasses.replace(options, force_noise=0.3)
+    a = mc.robust.episode_envs(jax.random.PRNGKey(0), mc.EnvParams(), older, 0.6)
+    b = mc.robust.episode_envs(jax.random.PRNGKey(0), mc.EnvParams(), with_mass, 0.6)
+    np.testing.assert_array_equal(a.force_scale, b.force_scale)
+    assert not mc.robust.is_nominal(mc.FitnessOptions(mass_noise=0.1))
+
+
+def test_curriculum_checks_each_stage_and_resumes_with_another_check(short_cheetah, tmp_path):
+    config = mc.CurriculumConfig(
+        heights=(0.0, 0.1),
+        generations=2,
+        population=6,
+        backend="native",
+        seed=2,
+        continue_on_failure=True,
+        check=mc.CheckConfig(episodes=3),
+    )
+    r = mc.run_curriculum(short_cheetah, config, checkpoint_dir=tmp_path / "ck")
+    for s in r.stages:
+        # Native run: the C replay repeats the stage's own evaluation exactly.
+        assert s.check["replay"]["utility"] == s.best_utility
+        assert s.check["replay"]["success"] == s.success
+        assert 0.0 <= s.check["perturbed"]["success_rate"] <= 1.0
+    path = report.write_metrics(tmp_path, short_cheetah.name, "cpu", r, None)
+    jsonschema.validate(json.loads(path.read_text()), report.METRICS_SCHEMA)
+    table = report.summary_table(r)
+    assert "replay" in table and "perturbed %" in table
+    # The check is not part of the fingerprint: the finished run resumes under another check.
+    other = dataclasses.replace(config, check=mc.CheckConfig(episodes=0))
+    again = mc.run_curriculum(short_cheetah, other, checkpoint_dir=tmp_path / "ck")
+    assert [s.best_utility for s in again.stages] == [s.best_utility for s in r.stages]
+    # Off by default.
+    assert mc.CurriculumConfig().check is None
+    assert mc.CurriculumConfig.from_dict(config.to_dict()) == config
+
+
+def test_check_of_diverging_knots_is_reported_not_raised(short_cheetah):
+    config = mc.CheckConfig(episodes=2)
+    check = mc.make_check(short_cheetah, 20, "native", mc.FitnessOptions(), config)
+    out = check(np.full((20, 6), np.nan, np.float32), mc.EnvParams(box_height=0.1), 0)
+    assert out["replay"]["diverged"] and not out["replay"]["success"]
+    assert out["perturbed"]["diverged"] == 2 and out["perturbed"]["success_rate"] == 0.0
+    jsonschema.validate(report.json_safe(out), report._STAGE["properties"]["check"])
