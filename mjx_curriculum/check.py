@@ -30,6 +30,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from mjx_curriculum import fitness as fitness_lib
+from mjx_curriculum import robust
 from mjx_curriculum.tasks import EnvParams, Task
 
 __all__ = ["CheckConfig", "make_check"]
@@ -63,12 +64,7 @@ class CheckConfig:
     def __post_init__(self):
         if not isinstance(self.episodes, int) or isinstance(self.episodes, bool) or self.episodes < 0:
             raise ValueError(f"check episodes must be an integer >= 0, got {self.episodes!r}")
-        if not (np.isfinite(self.height_noise) and self.height_noise >= 0):
-            raise ValueError(f"check height_noise must be finite and >= 0, got {self.height_noise}")
-        for name in ("friction_noise", "force_noise", "mass_noise"):
-            value = getattr(self, name)
-            if not (np.isfinite(value) and 0 <= value < 1):
-                raise ValueError(f"check {name} must be in [0, 1), got {value}")
+        robust.validate_noise(self, prefix="check ")
         if not isinstance(self.seed, int):
             raise ValueError(f"check seed must be an integer, got {self.seed!r}")
         if self.episodes == 0 and not self.replay:

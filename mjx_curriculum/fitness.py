@@ -140,12 +140,7 @@ class FitnessOptions:
             raise ValueError(f"unroll must be an integer >= 1, got {self.unroll!r}")
         if not isinstance(self.episodes, int) or self.episodes < 1:
             raise ValueError(f"episodes must be an integer >= 1, got {self.episodes!r}")
-        if not (np.isfinite(self.height_noise) and self.height_noise >= 0):
-            raise ValueError(f"height_noise must be finite and >= 0, got {self.height_noise}")
-        for name in ("friction_noise", "force_noise", "mass_noise"):
-            value = getattr(self, name)
-            if not (np.isfinite(value) and 0 <= value < 1):
-                raise ValueError(f"{name} must be in [0, 1), got {value}")
+        robust.validate_noise(self)
         if self.robust_score not in robust.SCORES:
             raise ValueError(f"robust_score must be one of {robust.SCORES}, got {self.robust_score!r}")
         if not (np.isfinite(self.robust_quantile) and 0 <= self.robust_quantile <= 1):

@@ -24,12 +24,24 @@ from __future__ import annotations
 
 import jax
 import jax.numpy as jnp
+import numpy as np
 
 from mjx_curriculum.tasks import EnvParams
 
-__all__ = ["aggregate", "episode_envs", "is_nominal"]
+__all__ = ["aggregate", "episode_envs", "is_nominal", "validate_noise"]
 
 SCORES = ("mean", "quantile")
+NOISE_FIELDS = ("height_noise", "friction_noise", "force_noise", "mass_noise")
+
+
+def validate_noise(options, prefix: str = "") -> None:
+    """Raise ``ValueError`` unless ``options``' noise scales are valid (height >= 0; the relative ones in [0, 1))."""
+    for name in NOISE_FIELDS:
+        value = getattr(options, name)
+        relative = name != "height_noise"
+        if not (np.isfinite(value) and value >= 0 and (not relative or value < 1)):
+            bound = "in [0, 1)" if relative else "finite and >= 0"
+            raise ValueError(f"{prefix}{name} must be {bound}, got {value}")
 
 
 def is_nominal(options) -> bool:
