@@ -590,9 +590,7 @@ def _run(
         checkpointer = ckpt_lib.Checkpointer(Path(checkpoint_dir), ckpt_lib.fingerprint(searched))
     checker = None
     if config.check is not None:
-        checker = check_lib.make_check(
-            task, config.num_points, fitness.backend, config.fitness_options, config.check
-        )
+        checker = _check_for(task, config.num_points, fitness.backend, config.fitness_options, config.check)
 
     root = jax.random.PRNGKey(config.seed)
 
@@ -801,6 +799,11 @@ def _episode_summary(search: _Search, knots: np.ndarray, env: EnvParams, seed: i
     key = jax.random.fold_in(jax.random.PRNGKey(seed), 1_000_000 + stage)  # held out: not the search's draw
     em = search.evaluate_episodes(jnp.asarray(knots)[None], env, key)
     return {"robust_utility": float(em.score[0]), "success_rate": float(em.success_rate[0])}
+
+
+# The curriculum and its baseline share one check (and so its compiled programs: on a GPU an MJX
+# compile costs 15 to 45 s). Every argument is hashable: the task by identity, the configs by value.
+_check_for = functools.lru_cache(maxsize=8)(check_lib.make_check)
 
 
 def _initial_knots(knots: Any, shape: tuple[int, int]) -> np.ndarray:

@@ -136,3 +136,19 @@ def test_check_of_diverging_knots_is_reported_not_raised(short_cheetah):
     assert out["replay"]["diverged"] and not out["replay"]["success"]
     assert out["perturbed"]["diverged"] == 2 and out["perturbed"]["success_rate"] == 0.0
     jsonschema.validate(report.json_safe(out), report._STAGE["properties"]["check"])
+
+
+def test_curriculum_and_baseline_share_one_compiled_check(short_cheetah, compiled_names):
+    config = mc.CurriculumConfig(
+        heights=(0.0, 0.1),
+        generations=1,
+        population=4,
+        backend="native",
+        seed=7,
+        continue_on_failure=True,
+        check=mc.CheckConfig(episodes=2, seed=7),  # a config no other test uses: a fresh cache entry
+    )
+    mc.run_curriculum(short_cheetah, config)
+    mc.run_baseline(short_cheetah, config)
+    names = compiled_names()
+    assert names.count("jit(episode_metrics)") == 1, names
