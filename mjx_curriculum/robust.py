@@ -46,9 +46,7 @@ def validate_noise(options, prefix: str = "") -> None:
 
 def is_nominal(options) -> bool:
     """True when ``options`` ask for the single unperturbed episode (the paper's fitness)."""
-    return options.episodes == 1 and not (
-        options.height_noise or options.friction_noise or options.force_noise or options.mass_noise
-    )
+    return options.episodes == 1 and not any(getattr(options, name) for name in NOISE_FIELDS)
 
 
 def episode_envs(key: jax.Array, env: EnvParams, options, max_box_height: float) -> EnvParams:
