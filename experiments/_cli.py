@@ -121,6 +121,18 @@ def build_parser(task_name: str, description: str) -> argparse.ArgumentParser:
         "worst moment: discourages somersaults (paper preset 0)",
     )
     p.add_argument(
+        "--speed-penalty",
+        type=float,
+        help="subtracted from the utility per m/s by which the torso's largest speed over the last "
+        "0.5 s exceeds the success test's 0.5 m/s: asks for a settled end (paper preset 0)",
+    )
+    p.add_argument(
+        "--contact-penalty",
+        type=float,
+        help="subtracted from the utility per second that the torso (not the legs) touches the box: "
+        "asks for a jump, not a crawl over it (paper preset 0)",
+    )
+    p.add_argument(
         "--episodes",
         type=int,
         help="R: score each member over R perturbed episodes (default 1, the nominal one; "
@@ -178,6 +190,12 @@ def build_parser(task_name: str, description: str) -> argparse.ArgumentParser:
     )
     p.add_argument("--restart-sigma", type=float, help="step size of a restart (default --sigma)")
     p.add_argument(
+        "--retime",
+        type=int,
+        help="start each stage at the best of its warm start and the warm start run 1 to RETIME knot "
+        "intervals earlier or later, evaluated in one batch (0, the default, is off; docs/fitness.md)",
+    )
+    p.add_argument(
         "--refine-steps",
         type=int,
         help="after each stage's CMA-ES, refine its best by this many gradient steps through MJX "
@@ -200,6 +218,12 @@ def build_parser(task_name: str, description: str) -> argparse.ArgumentParser:
     )
     p.add_argument("--refine-clip", type=float, help="clip the gradient's global norm to this (1.0)")
     p.add_argument("--no-video", action="store_true", help="skip the GIFs and filmstrips")
+    p.add_argument(
+        "--max-body-contact",
+        type=float,
+        help="the success test also asks that the torso (not the legs) touch the box for at most this "
+        "many seconds in all (default: not tested); e.g. 0.1 tells a jump from a crawl over the box",
+    )
     p.add_argument("--duration", type=float, help=argparse.SUPPRESS)  # tests only: shorter episodes
     p.add_argument("--out", type=Path, help="run folder (default runs/<task>-<timestamp>/)")
     p.add_argument("--resume", action="store_true", help="continue the run in --out from its checkpoints")
@@ -242,6 +266,7 @@ def resolve_config(args, task, mc):
         "check": _check_config(args, mc),
         "restart_patience": args.restart_patience,
         "restart_sigma": args.restart_sigma,
+        "retime": args.retime if args.retime is not None else preset.get("retime", 0),
         "fitness_options": _fitness_options(args, mc, preset.get("fitness", {}).get(task.name, {})),
     }
     if fields["sigma_max"] is None and preset.get("cap_at_sigma"):
@@ -286,6 +311,8 @@ def _fitness_options(args, mc, defaults):
         "final_weight": args.final_weight,
         "settle_weight": args.settle_weight,
         "tilt_penalty": args.tilt_penalty,
+        "speed_penalty": args.speed_penalty,
+        "contact_penalty": args.contact_penalty,
         "episodes": args.episodes,
         "height_noise": args.height_noise,
         "friction_noise": args.friction_noise,
@@ -432,9 +459,16 @@ def main(task_name: str, description: str, argv=None) -> int:
     task = mc.tasks.get(task_name)
     if args.duration is not None:
         task = dataclasses.replace(task, duration=args.duration)
+    if args.max_body_contact is not None:
+        try:
+            task = dataclasses.replace(task, max_body_contact=args.max_body_contact)
+        except ValueError as e:
+            _fail(str(e))
     out = _prepare_out(args, task_name)
     if args.resume:
         saved = json.loads((out / "config.json").read_text())
+        if saved.get("max_body_contact") is not None:
+            task = dataclasses.replace(task, max_body_contact=saved["max_body_contact"])
         config = mc.CurriculumConfig.from_dict(saved["config"])
         args.skip_curriculum, args.skip_baseline = saved["skip_curriculum"], saved["skip_baseline"]
         args.no_video = args.no_video or saved.get("no_video", False)
@@ -454,11 +488,14 @@ def main(task_name: str, description: str, argv=None) -> int:
             "no_video": args.no_video,
             "device": jax.devices()[0].device_kind,
             "duration": task.duration,
+            "max_body_contact": args.max_body_contact,
             "initial_knots": None if initial is None else np.asarray(initial).tolist(),
         }
         (out / "config.json").write_text(json.dumps(saved, indent=2))
     population = config.resolved_population(task)
     print(f"task {task.name}: T = {task.duration} s, {task.num_steps} control steps of {task.control_dt} s")
+    if np.isfinite(task.max_body_contact):
+        print(f"success test: the torso may touch the box for at most {task.max_body_contact} s")
     print(f"backend {config.backend} on {jax.devices()[0].device_kind}; preset {saved['preset']}")
     print(f"stages {len(config.resolved_heights(task))} heights {list(config.resolved_heights(task))}")
     print(
@@ -468,9 +505,9 @@ def main(task_name: str, description: str, argv=None) -> int:
     fo = config.fitness_options
     print(
         f"utility weights: position {fo.position_weight}, orientation {fo.orientation_weight}, "
-        f"joints {fo.joint_weight}, final state +{fo.final_weight}, settle window +{fo.settle_weight}, tilt penalty {fo.tilt_penalty}; states sampled at {fo.sample}; sigma_max {config.sigma_max}; "
+        f"joints {fo.joint_weight}, final state +{fo.final_weight}, settle window +{fo.settle_weight}, tilt penalty {fo.tilt_penalty}, speed penalty {fo.speed_penalty}, contact penalty {fo.contact_penalty}; states sampled at {fo.sample}; sigma_max {config.sigma_max}; "
         f"stop when solved {config.stop_when_solved}; restart after {config.restart_patience} "
-        f"stalled generations"
+        f"stalled generations; retime up to {config.retime} knot intervals"
     )
     if config.refine is not None:
         rc = config.refine

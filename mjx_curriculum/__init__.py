@@ -1,6 +1,6 @@
 """mjx_curriculum: curricular policy search for box jumping with MuJoCo-MJX and CMA-ES."""
 
-from mjx_curriculum import check, checkpoint, rbf, refine, robust, tasks
+from mjx_curriculum import check, checkpoint, rbf, refine, retime, robust, tasks
 from mjx_curriculum.check import CheckConfig, make_check
 from mjx_curriculum.curriculum import (
     STRATEGIES,
@@ -58,6 +58,7 @@ __all__ = [
     "make_refiner",
     "rbf",
     "refine",
+    "retime",
     "robust",
     "run_baseline",
     "run_curriculum",

@@ -129,6 +129,7 @@ def make_check(
                 "utility": float(m.utility[0]),
                 "goal_distance": float(m.goal_distance[0]),
                 "end_speed": float(m.end_speed[0]),
+                "body_contact_time_s": float(m.body_contact_time[0]),
                 "diverged": bool(m.diverged[0]),
             }
         if perturbed is not None:

@@ -19,10 +19,12 @@ LAIKAGO_TRUNK = "trunk"
 LAIKAGO_LEGS = ("FR", "FL", "RR", "RL")
 LAIKAGO_JOINTS = tuple(f"{leg}_{part}" for leg in LAIKAGO_LEGS for part in ("hip", "thigh", "calf"))
 LAIKAGO_FEET = tuple(f"{leg}_foot" for leg in LAIKAGO_LEGS)
+LAIKAGO_BODY_GEOMS = ("trunk_collision",)  # whose touching the box is timed (not a leg)
 
 # Half-cheetah.
 CHEETAH_TORSO = "torso"
 CHEETAH_JOINTS = ("bthigh", "bshin", "bfoot", "fthigh", "fshin", "ffoot")
+CHEETAH_BODY_GEOMS = ("torso", "head")
 
 # Smallest box the scene keeps (m): below it the box sinks so its top is at h.
 MIN_BOX_THICKNESS = 0.01

@@ -10,7 +10,10 @@ fails when its best member is not a success; the run then stops unless
 a stage whenever its best has not improved for that many generations: mean at
 the stage's best member, step size back to ``restart_sigma`` (default
 ``sigma``), covariance the identity, a fresh key. The baseline uses the same
-rule, and neither run gets more generations for it. With ``refine`` each
+rule, and neither run gets more generations for it. With ``retime`` each
+stage's start is the best of its warm start and the warm start's retimings
+(``mjx_curriculum.retime``: the same knots run up to ``retime`` knot intervals
+earlier or later), evaluated in one batch. With ``refine`` each
 stage's best is then refined by gradient ascent through MJX
 (``mjx_curriculum.refine``); the refined knots replace it only if they score
 higher and keep a success a success.
@@ -44,6 +47,7 @@ from mjx_curriculum import check as check_lib
 from mjx_curriculum import checkpoint as ckpt_lib
 from mjx_curriculum import fitness as fitness_lib
 from mjx_curriculum import refine as refine_lib
+from mjx_curriculum import retime as retime_lib
 from mjx_curriculum import robust as robust_lib
 from mjx_curriculum import sharding
 from mjx_curriculum import tasks as tasks_lib
@@ -134,6 +138,12 @@ class CurriculumConfig:
         this many generations without a better best member; default none
         (never). The stage's generation budget is unchanged.
       restart_sigma: step size of a restart, knot units; default ``sigma``.
+      retime: at each stage start, also evaluate the warm start run 1 to
+        ``retime`` knot intervals (``T / N`` each) earlier or later
+        (``mjx_curriculum.retime``), in one batch, and start the strategy at
+        the best of them; 0 (default) is off. Costs one batch of
+        ``2 (N - 1) retime - retime (retime + 1)`` extra rollouts (times the
+        episodes) a stage: 160 for N = 20 and retime 5; counted in ``env_steps``.
       refine: a :class:`~mjx_curriculum.refine.RefineConfig` to refine each
         stage's best by gradient ascent after CMA-ES; default none (off).
       check: a :class:`~mjx_curriculum.check.CheckConfig`: each stage's best
@@ -161,6 +171,7 @@ class CurriculumConfig:
     stop_when_solved: bool = False
     restart_patience: int | None = None
     restart_sigma: float | None = None
+    retime: int = 0
     refine: refine_lib.RefineConfig | None = None
     check: check_lib.CheckConfig | None = None
     fitness_options: fitness_lib.FitnessOptions = dataclasses.field(
@@ -215,6 +226,13 @@ class CurriculumConfig:
             not isinstance(self.restart_patience, int) or self.restart_patience < 1
         ):
             raise ValueError(f"restart_patience must be an integer >= 1, got {self.restart_patience!r}")
+        if not isinstance(self.retime, int) or isinstance(self.retime, bool) or self.retime < 0:
+            raise ValueError(f"retime must be an integer >= 0, got {self.retime!r}")
+        if self.retime > self.num_points - 2:
+            raise ValueError(
+                f"retime must be at most num_points - 2 = {self.num_points - 2} (the first and last "
+                f"knots are kept), got {self.retime}"
+            )
         if self.refine is not None and not robust_lib.is_nominal(self.fitness_options):
             raise ValueError("refine supports the nominal fitness only (episodes=1, no noise)")
         if self.restart_sigma is not None:
@@ -314,9 +332,11 @@ class StageResult:
     success_rate: float | None = None
     min_uprightness: float | None = None  # lowest cos(tilt) of the torso over the episode
     end_speed: float | None = None  # largest torso speed over the end window (Task.settle_time), m/s
+    body_contact_time: float | None = None  # s that the torso body's geoms touched the box
     restarts: int = 0  # strategy restarts within the stage (CurriculumConfig.restart_patience)
     refinement: dict[str, Any] | None = None  # what gradient refinement did (CurriculumConfig.refine)
     check: dict[str, Any] | None = None  # replay and perturbed episodes (CurriculumConfig.check)
+    retime: dict[str, Any] | None = None  # how the stage's start was retimed (CurriculumConfig.retime)
 
     def summary(self) -> dict[str, Any]:
         return {
@@ -336,9 +356,11 @@ class StageResult:
             "success_rate": self.success_rate,
             "min_uprightness": self.min_uprightness,
             "end_speed": self.end_speed,
+            "body_contact_time_s": self.body_contact_time,
             "restarts": self.restarts,
             "refinement": self.refinement,
             "check": self.check,
+            "retime": self.retime,
         }
 
 
@@ -580,13 +602,21 @@ def _run(
     search = _Search(task, config, fitness, run, generations)
     chunk = min(config.checkpoint_every or generations, generations)
     config_dict = dict(config.to_dict(), run=run, task=task.name)
+    if math.isfinite(task.max_body_contact):  # part of the success test, which ends stages early
+        config_dict["max_body_contact"] = task.max_body_contact
     start_knots = _initial_knots(initial_knots, search.knot_shape)
     if initial_knots is not None:  # part of the fingerprint: a resume must start from the same knots
         config_dict["initial_knots"] = start_knots.tolist()
     checkpointer = None
     if checkpoint_dir is not None:
-        # The check only measures: a resumed run may add or change it.
-        searched = {k: v for k, v in config_dict.items() if k != "check"}
+        # The check only measures: a resumed run may add or change it. Options added since, when
+        # off, leave the fingerprint as it was before they existed: older run folders still resume.
+        searched = {k: v for k, v in config_dict.items() if k != "check" and not (k == "retime" and v == 0)}
+        searched["fitness_options"] = {
+            k: v
+            for k, v in searched["fitness_options"].items()
+            if not (k in ("speed_penalty", "contact_penalty") and v == 0)
+        }
         checkpointer = ckpt_lib.Checkpointer(Path(checkpoint_dir), ckpt_lib.fingerprint(searched))
     checker = None
     if config.check is not None:
@@ -624,6 +654,33 @@ def _run(
         knots = jnp.reshape(flat, (1, *search.knot_shape))
         return float(search.evaluate_episodes(knots, env, episodes_key(stage)).score[0])
 
+    def objective_batch(knots: np.ndarray, env: EnvParams, stage: int) -> np.ndarray:
+        """The search's objective of each of ``knots`` ``(C, N, action_dim)``, in one call."""
+        batch = jnp.asarray(knots, jnp.float32)
+        if not search.robust:
+            return np.asarray(search.evaluate(batch, env).utility)
+        return np.asarray(search.evaluate_episodes(batch, env, episodes_key(stage)).score)
+
+    def retimed(knots: np.ndarray, env: EnvParams, stage: int) -> tuple[np.ndarray, dict | None]:
+        """The stage's start: ``knots`` or its best retiming (``config.retime``), and what was done."""
+        if config.retime == 0:
+            return knots, None
+        shifted, shifts = retime_lib.candidates(knots, config.retime)
+        if all(np.array_equal(c, knots) for c in shifted):  # e.g. the home pose held: nothing to move
+            return knots, None
+        # The original first: on a tie it is kept.
+        scores = objective_batch(np.concatenate([knots[None], shifted]), env, stage)
+        progress_state["retime_rollouts"] += len(shifted) + 1
+        scores = np.where(np.isnan(scores), -np.inf, scores)
+        best = int(np.argmax(scores))
+        info = {
+            "candidates": len(shifted),
+            "utility_before": float(scores[0]),
+            "utility_after": float(scores[best]),
+            "shift": None if best == 0 else shifts[best - 1].to_dict(),
+        }
+        return (knots if best == 0 else shifted[best - 1]), info
+
     progress_state: dict[str, Any] = {
         "stage": 0,
         "generation": 0,
@@ -635,13 +692,19 @@ def _run(
         "wall_time": 0.0,
         "compile_time": 0.0,
         "initial_utility": None,
+        "retime": None,
+        "retime_rollouts": 0,
     }
     start = jnp.asarray(start_knots.reshape(-1))
     carry = fresh_carry(0, start, None, -np.inf)
     restored = checkpointer.restore(carry) if checkpointer is not None else None
     if restored is not None:
         carry, progress_state = restored
+        progress_state.setdefault("retime", None)
+        progress_state.setdefault("retime_rollouts", 0)
     else:
+        start_knots, progress_state["retime"] = retimed(start_knots, envs[0], 0)
+        start = jnp.asarray(start_knots.reshape(-1))
         progress_state["initial_utility"] = utility_of(start, envs[0])
         progress_state["initial_knots"] = start_knots.reshape(-1).tolist()
         carry = fresh_carry(0, start, None, objective_of(start, envs[0], 0))
@@ -711,11 +774,13 @@ def _run(
                     diverged=bool(m.diverged[0]),
                     min_uprightness=float(m.min_uprightness[0]),
                     end_speed=float(m.end_speed[0]),
+                    body_contact_time=float(m.body_contact_time[0]),
                     restarts=int(carry["restarts"]),
                     refinement=refinement,
                     wall_time=time.perf_counter() - stage_t0,
                     # After the stage's clock: the check is not part of its time to solve.
                     check=None if checker is None else checker(best_knots, env, stage),
+                    retime=progress_state["retime"],
                     **_episode_summary(search, best_knots, env, config.seed, stage),
                 )
                 stage_results.append(result)
@@ -725,10 +790,11 @@ def _run(
                     progress_state["done"] = True
                 else:
                     next_stage = stage + 1
-                    warm = jnp.asarray(best_knots.reshape(-1))
+                    warm_knots, progress_state["retime"] = retimed(best_knots, envs[next_stage], next_stage)
+                    warm = jnp.asarray(warm_knots.reshape(-1))
                     # Utility of the warm start in the new environment: the paper's "drop".
                     progress_state["initial_utility"] = utility_of(warm, envs[next_stage])
-                    progress_state["initial_knots"] = best_knots.reshape(-1).tolist()
+                    progress_state["initial_knots"] = warm_knots.reshape(-1).tolist()
                     carry = fresh_carry(
                         next_stage, warm, carry["es"], objective_of(warm, envs[next_stage], next_stage)
                     )
@@ -758,7 +824,10 @@ def _run(
         failed_stage=failed,
         wall_time=progress_state["wall_time"] + time.perf_counter() - t0,
         compile_time=progress_state["compile_time"] + timer.seconds,
-        env_steps=int(sum(s.generations for s in stage_results) * env_steps_per_gen),
+        env_steps=int(
+            sum(s.generations for s in stage_results) * env_steps_per_gen
+            + progress_state["retime_rollouts"] * fitness.options.episodes * task.num_steps * task.n_substeps
+        ),
     )
 
 
@@ -866,9 +935,11 @@ def _stage_from_json(d: dict[str, Any]) -> StageResult:
         success_rate=d.get("success_rate"),
         min_uprightness=d.get("min_uprightness"),
         end_speed=d.get("end_speed"),
+        body_contact_time=d.get("body_contact_time_s"),
         restarts=d.get("restarts", 0),
         refinement=d.get("refinement"),
         check=d.get("check"),
+        retime=d.get("retime"),
     )
 
 

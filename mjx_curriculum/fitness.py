@@ -73,6 +73,17 @@ class FitnessOptions:
         ``cos(task.max_tilt)``: 1 x the penalty for a full somersault. Default 0.
         The success test fails such motions; with the paper's sum they can
         still score well (docs/RESULTS.md).
+      speed_penalty: subtracted from the utility times how far the torso's
+        largest speed over the end window exceeds ``task.settle_speed``, per
+        m/s. Default 0. The success test asks for a slow torso there; the
+        state error alone can score a motion that passes through the goal at
+        speed above one that stands at it (docs/RESULTS.md). The speed is read
+        from the rollout without a gradient.
+      contact_penalty: subtracted from the utility per second that the
+        torso body's geoms (``task.body_geoms``: the Laikago's trunk, the
+        cheetah's torso and head) touch the box (``Metrics.body_contact_time``).
+        Default 0. A jump lands on its feet; lying on the box and sliding off it
+        is not one (docs/RESULTS.md). Read without a gradient.
       max_qvel: a rollout with any |qvel| above this (m/s or rad/s) is diverged.
       iterations: override the model's constraint-solver iterations (both
         backends). ``jax.grad`` through MJX needs ``iterations=1``: MJX's solver
@@ -103,6 +114,8 @@ class FitnessOptions:
     final_weight: float = 0.0
     settle_weight: float = 0.0
     tilt_penalty: float = 0.0
+    speed_penalty: float = 0.0
+    contact_penalty: float = 0.0
     max_qvel: float = 200.0
     iterations: int | None = None
     ls_iterations: int | None = None
@@ -126,6 +139,8 @@ class FitnessOptions:
             "final_weight",
             "settle_weight",
             "tilt_penalty",
+            "speed_penalty",
+            "contact_penalty",
         ):
             value = getattr(self, name)
             if not (np.isfinite(value) and value >= 0):
@@ -157,7 +172,9 @@ class Metrics(NamedTuple):
     ``final_position`` is the torso position (3 numbers, or x and z planar), m;
     ``min_uprightness`` the lowest cos of the torso's tilt over the episode;
     ``end_speed`` the largest torso speed over the end window
-    (``task.settle_time``), m/s;
+    (``task.settle_time``), m/s; ``body_contact_time`` how long the torso
+    body's geoms (``task.body_geoms``) touched the box, s (control steps within
+    ``tasks.BODY_CONTACT_GAP`` of it: ``Task.body_box_gap``);
     ``trajectory`` is ``(pop, frames, nq)`` qpos when requested, else ``None``.
     """
 
@@ -172,6 +189,7 @@ class Metrics(NamedTuple):
     final_qpos: jax.Array
     min_uprightness: jax.Array
     end_speed: jax.Array
+    body_contact_time: jax.Array
     trajectory: jax.Array | None = None
 
 
@@ -203,6 +221,7 @@ class _Acc(NamedTuple):
     prev_pos: jax.Array  # torso position at the previous control step
     end_speed: jax.Array  # largest torso speed over the end window
     window_ok: jax.Array  # every end-window state at the goal
+    body_contact: jax.Array  # control steps with the torso body's geoms on the box (int32)
 
 
 def default_backend() -> str:
@@ -409,7 +428,13 @@ class Fitness:
         return cost, height, jnp.where(bad, 0.0, speed), bad
 
     def _update(
-        self, acc: _Acc, qpos: jax.Array, speed: jax.Array, weight: jax.Array, window: jax.Array
+        self,
+        acc: _Acc,
+        qpos: jax.Array,
+        speed: jax.Array,
+        weight: jax.Array,
+        window: jax.Array,
+        box_height: jax.Array,
     ) -> _Acc:
         task = self.task
         cost, height, speed, bad = self._state_stats(qpos, speed)
@@ -417,6 +442,8 @@ class Fitness:
         # zero motion).
         pos = task.torso_position(jnp.where(bad[..., None], 0.0, jax.lax.stop_gradient(qpos)))
         torso_speed = jnp.linalg.norm(pos - acc.prev_pos, axis=-1) / task.control_dt
+        gap = task.body_box_gap(jax.lax.stop_gradient(qpos), box_height)
+        touching = ~bad & (gap <= tasks_lib.BODY_CONTACT_GAP)
         return _Acc(
             cost=acc.cost + weight * cost,
             max_height=jnp.maximum(acc.max_height, height),
@@ -429,9 +456,10 @@ class Fitness:
             prev_pos=pos,
             end_speed=jnp.where(window, jnp.maximum(acc.end_speed, torso_speed), acc.end_speed),
             window_ok=acc.window_ok & (~window | task.at_goal(qpos)),
+            body_contact=acc.body_contact + touching.astype(jnp.int32),
         )
 
-    def _initial_acc(self, batch: int) -> _Acc:
+    def _initial_acc(self, batch: int, box_height: jax.Array) -> _Acc:
         qpos0 = jnp.broadcast_to(
             jnp.asarray(self.task.home_qpos, jnp.float32), (batch, self.task.mj_model.nq)
         )
@@ -445,8 +473,9 @@ class Fitness:
             prev_pos=self.task.torso_position(qpos0),
             end_speed=zero,
             window_ok=jnp.ones((batch,), bool),
+            body_contact=jnp.zeros((batch,), jnp.int32),
         )
-        return self._update(acc, qpos0, zero, self._weights[0], self._window[0])
+        return self._update(acc, qpos0, zero, self._weights[0], self._window[0], box_height)
 
     def _rollout_mjx(self, ctrl, env, trajectory, stride):
         task = self.task
@@ -476,7 +505,7 @@ class Fitness:
                     data = jax.tree.map(lambda f, d: jnp.where(i % cut_every == 0, f, d), frozen, data)
                 data = physics(data.replace(ctrl=u))
                 speed = jnp.max(jnp.abs(data.qvel))
-                acc = self._update(acc, data.qpos, speed, w, win)
+                acc = self._update(acc, data.qpos, speed, w, win, env.box_height)
                 return (data, acc), (data.qpos if trajectory else None)
 
             (data, acc), traj = jax.lax.scan(
@@ -484,7 +513,7 @@ class Fitness:
             )
             return acc, data.qpos, traj
 
-        acc0 = jax.tree.map(lambda x: x[0], self._initial_acc(1))
+        acc0 = jax.tree.map(lambda x: x[0], self._initial_acc(1, env.box_height))
         acc, final_qpos, traj = jax.vmap(member, in_axes=(0, None))(ctrl, acc0)
         if trajectory:
             traj = self._with_initial(traj, stride)
@@ -494,11 +523,11 @@ class Fitness:
         qpos, speed = _native.rollout(self.task, ctrl, env)
 
         def step(acc, inputs):
-            return self._update(acc, *inputs), None
+            return self._update(acc, *inputs, env.box_height), None
 
         acc, _ = jax.lax.scan(
             step,
-            self._initial_acc(ctrl.shape[0]),
+            self._initial_acc(ctrl.shape[0], env.box_height),
             (
                 jnp.swapaxes(qpos, 0, 1),
                 jnp.swapaxes(speed, 0, 1),
@@ -520,7 +549,14 @@ class Fitness:
         task = self.task
         diverged = acc.bad
         over = jnp.maximum(np.cos(task.max_tilt) - acc.min_up, 0.0)
-        utility = jnp.where(diverged, DIVERGED_UTILITY, -acc.cost - self.options.tilt_penalty * over)
+        too_fast = jnp.maximum(acc.end_speed - task.settle_speed, 0.0)
+        contact_time = acc.body_contact.astype(jnp.float32) * task.control_dt
+        penalties = (
+            self.options.tilt_penalty * over
+            + self.options.speed_penalty * too_fast
+            + self.options.contact_penalty * contact_time
+        )
+        utility = jnp.where(diverged, DIVERGED_UTILITY, -acc.cost - penalties)
         safe_qpos = jnp.where(jnp.isfinite(final_qpos), final_qpos, 0.0)
         position = task.torso_position(safe_qpos)
         distance = jnp.linalg.norm(position - jnp.asarray(task.goal_position, jnp.float32), axis=-1)
@@ -529,13 +565,15 @@ class Fitness:
             final_position=position,
             goal_distance=jnp.where(diverged, jnp.inf, distance),
             uprightness=task.uprightness(safe_qpos),
-            success=task.is_success(safe_qpos, acc.min_up, acc.end_speed, acc.window_ok) & ~diverged,
+            success=task.is_success(safe_qpos, acc.min_up, acc.end_speed, acc.window_ok, contact_time)
+            & ~diverged,
             max_height=acc.max_height,
             max_speed=acc.max_speed,
             diverged=diverged,
             final_qpos=safe_qpos,
             min_uprightness=acc.min_up,
             end_speed=acc.end_speed,
+            body_contact_time=contact_time,
             trajectory=traj,
         )
 

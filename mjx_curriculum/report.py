@@ -52,6 +52,7 @@ _STAGE = {
         "success_rate": {"type": ["number", "null"], "minimum": 0, "maximum": 1},
         "min_uprightness": {"type": ["number", "null"], "minimum": -1, "maximum": 1},
         "end_speed": {"type": ["number", "null"], "minimum": 0},
+        "body_contact_time_s": {"type": ["number", "null"], "minimum": 0},
         "restarts": {"type": "integer", "minimum": 0},
         "refinement": {
             "type": ["object", "null"],
@@ -82,6 +83,24 @@ _STAGE = {
                 "time_s": {"type": "number", "minimum": 0},
             },
         },
+        "retime": {
+            "type": ["object", "null"],
+            "required": ["candidates", "utility_before", "utility_after", "shift"],
+            "properties": {
+                "candidates": {"type": "integer", "minimum": 1},
+                "utility_before": {"type": ["number", "null"]},
+                "utility_after": {"type": ["number", "null"]},
+                "shift": {
+                    "type": ["object", "null"],
+                    "required": ["direction", "index", "length"],
+                    "properties": {
+                        "direction": {"enum": ["advance", "delay"]},
+                        "index": {"type": "integer", "minimum": 1},
+                        "length": {"type": "integer", "minimum": 1},
+                    },
+                },
+            },
+        },
         "check": {
             "type": ["object", "null"],
             "required": ["replay", "perturbed", "time_s"],
@@ -94,6 +113,7 @@ _STAGE = {
                         "utility": {"type": ["number", "null"]},
                         "goal_distance": {"type": ["number", "null"], "minimum": 0},
                         "end_speed": {"type": ["number", "null"], "minimum": 0},
+                        "body_contact_time_s": {"type": ["number", "null"], "minimum": 0},
                         "diverged": {"type": "boolean"},
                     },
                 },
@@ -299,7 +319,7 @@ def plot_curves(
 
 def summary_table(result: CurriculumResult) -> str:
     """One screen: stage, height, best utility, solved, generations, time, goal distance, end speed
-    (the torso's largest over the settle window, m/s); with perturbed episodes in
+    (the torso's largest over the settle window, m/s), the time the torso body touched the box (s); with perturbed episodes in
     the objective, the robust score and success rate over a held-out draw of them;
     with a check (``CurriculumConfig.check``), whether the C replay succeeds and
     the success rate over the check's perturbed episodes."""
@@ -310,7 +330,7 @@ def summary_table(result: CurriculumResult) -> str:
     lines = [
         f"{result.run} ({result.backend}, population {result.population})",
         f"{'stage':>5} {'height m':>9} {'best J':>10} {'solved':>7} {'gens':>6} {'time s':>8} {'goal dist m':>11}"
-        + f" {'end m/s':>7}"
+        + f" {'end m/s':>7} {'torso on box s':>14}"
         + extra,
     ]
     for s in result.stages:
@@ -318,6 +338,7 @@ def summary_table(result: CurriculumResult) -> str:
             f"{s.index:>5} {s.env['box_height']:>9.3f} {s.best_utility:>10.2f} {'yes' if s.success else 'no':>7} "
             f"{s.generations:>6} {s.wall_time:>8.1f} {s.goal_distance:>11.3f}"
             + (f" {s.end_speed:>7.2f}" if s.end_speed is not None else f" {'-':>7}")
+            + (f" {s.body_contact_time:>14.2f}" if s.body_contact_time is not None else f" {'-':>14}")
         )
         if robust and s.success_rate is not None:
             row += f" {s.robust_utility:>9.2f} {100 * s.success_rate:>9.0f}"

@@ -59,6 +59,11 @@ class EnvParams:
         return cls(box_height=env)
 
 
+# A torso-body geom this close to the box (m) counts as touching it: resting contacts sit at a gap of
+# about zero, a little above or below in float32.
+BODY_CONTACT_GAP = 1.0e-3
+
+
 @dataclasses.dataclass(frozen=True, eq=False)
 class Task:
     """One robot's box-jump task.
@@ -90,6 +95,12 @@ class Task:
       mirror: ``(nu, action_dim)`` map from action to ctrl offsets.
       joint_names: actuated joints, in qpos order.
       solver: ``(iterations, ls_iterations)`` overriding the scene's solver options.
+      body_geoms: capsules of the torso body (not the legs) whose contact with
+        the box is timed (``Metrics.body_contact_time``): a jump lands on its
+        feet; a robot that lies on the box and slides off touches it with these.
+      max_body_contact: the success test also asks that they touch the box for
+        at most this long over the episode, s (default infinite: not tested;
+        experiments' ``--max-body-contact``).
     """
 
     name: str
@@ -111,8 +122,12 @@ class Task:
     max_tilt: float = float(np.deg2rad(90.0))
     settle_time: float = 0.5
     settle_speed: float = 0.5
+    body_geoms: tuple[str, ...] = ()
+    max_body_contact: float = float("inf")
 
     def __post_init__(self):
+        if not (self.max_body_contact >= 0):  # also refuses NaN
+            raise ValueError(f"max_body_contact must be >= 0 s, got {self.max_body_contact}")
         if not (np.isfinite(self.settle_time) and self.settle_time >= 0):
             raise ValueError(f"settle_time must be finite and >= 0, got {self.settle_time}")
         if not (np.isfinite(self.settle_speed) and self.settle_speed > 0):
@@ -147,7 +162,25 @@ class Task:
             "torso_body": torso,
             "torso_mass": float(m.body_mass[torso]),
             "torso_inertia": np.array(m.body_inertia[torso]),
+            "body_capsules": self._body_capsules(m, torso),
         }
+
+    def _body_capsules(self, m: mujoco.MjModel, torso: int) -> np.ndarray:
+        """``(G, 3, 3)``: per body geom its centre, its axis' half vector (torso frame, m) and (radius, 0, 0)."""
+        out = []
+        for name in self.body_geoms:
+            g = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_GEOM, name)
+            if g < 0:
+                raise ValueError(f"task {self.name!r}: no geom {name!r} in {self.scene}")
+            if m.geom_bodyid[g] != torso or m.geom_type[g] != mujoco.mjtGeom.mjGEOM_CAPSULE:
+                raise ValueError(
+                    f"task {self.name!r}: body geom {name!r} must be a capsule of the torso body"
+                )
+            axis = np.zeros(9)
+            mujoco.mju_quat2Mat(axis, m.geom_quat[g])
+            half = axis.reshape(3, 3)[:, 2] * m.geom_size[g, 1]
+            out.append([m.geom_pos[g], half, [m.geom_size[g, 0], 0.0, 0.0]])
+        return np.asarray(out, np.float64).reshape(-1, 3, 3)
 
     # ---- geometry ---------------------------------------------------------------------
     @property
@@ -240,6 +273,7 @@ class Task:
         min_uprightness: jax.Array | None = None,
         end_speed: jax.Array | None = None,
         window_at_goal: jax.Array | None = None,
+        body_contact_time: jax.Array | None = None,
     ) -> jax.Array:
         """The task's test from episode statistics.
 
@@ -250,6 +284,8 @@ class Task:
           end_speed: the largest torso speed over the end window, m/s: at most
             ``settle_speed``.
           window_at_goal: whether every state of the end window passed :meth:`at_goal`.
+          body_contact_time: how long the ``body_geoms`` touched the box, s: at
+            most ``max_body_contact``.
 
         Statistics left ``None`` are not tested. :meth:`trajectory_success` computes
         them all from a trajectory; the fitness tracks them during the rollout.
@@ -261,20 +297,77 @@ class Task:
             ok = ok & (end_speed <= self.settle_speed)
         if window_at_goal is not None:
             ok = ok & window_at_goal
+        if body_contact_time is not None and np.isfinite(self.max_body_contact):
+            # Half a control step of slack: the time is a count of steps times control_dt in float32.
+            ok = ok & (body_contact_time <= self.max_body_contact + 0.5 * self.control_dt)
         return ok
+
+    def body_box_gap(self, qpos: jax.Array, box_height: jax.Array | float) -> jax.Array:
+        """Smallest gap between the ``body_geoms`` and the box (m, <= 0 touching): ``(...,)``.
+
+        The box spans the scene's whole width, so the distance is taken in the
+        x-z plane: between each capsule's axis (projected) and the box's
+        rectangle, less the radius. That is exact while the axis is outside the
+        box (the smallest of its points' distances to the rectangle, sampled at
+        17 points including the ends, and of the box's corners' distances
+        to the axis); a capsule sunk into the box reads ``-radius`` or less.
+        tests/test_tasks.py checks it against ``mujoco.mj_geomDistance``. A
+        task without body geoms has an infinite gap.
+        """
+        caps = self._ids["body_capsules"]
+        if caps.shape[0] == 0:
+            return jnp.full(qpos.shape[:-1], jnp.inf, qpos.dtype)
+        caps = jnp.asarray(caps, qpos.dtype)
+        s = jnp.linspace(-1.0, 1.0, 17, dtype=qpos.dtype)
+        local = caps[:, None, 0, :] + s[None, :, None] * caps[:, None, 1, :]  # (G, 17, 3) torso frame
+        if self.body == "free":
+            q = qpos[..., 3:7] / jnp.linalg.norm(qpos[..., 3:7], axis=-1, keepdims=True)
+            # Rotate by q = (w, v): p + w t + v x t with t = 2 v x p.
+            w, v = q[..., None, None, 0:1], q[..., None, None, 1:4]
+            t = 2.0 * jnp.cross(v, local)
+            world = local + w * t + jnp.cross(v, t) + qpos[..., None, None, 0:3]
+            x, z = world[..., 0], world[..., 2]
+        else:
+            pitch = qpos[..., 2, None, None]
+            c, sn = jnp.cos(pitch), jnp.sin(pitch)
+            pos = self.torso_position(qpos)
+            x = pos[..., 0, None, None] + c * local[..., 0] + sn * local[..., 2]
+            z = pos[..., 1, None, None] - sn * local[..., 0] + c * local[..., 2]
+        dx = jnp.maximum(jnp.maximum(self.box_near_x - x, x - self.box_far_x), 0.0)
+        dz = jnp.maximum(jnp.maximum(z - box_height, -z), 0.0)  # the box stands on the floor
+        points = jnp.min(jnp.sqrt(dx * dx + dz * dz), axis=-1)  # (..., G)
+        # The box's corners to each axis segment (ends at samples 0 and -1).
+        ax, az, bx, bz = x[..., 0], z[..., 0], x[..., -1], z[..., -1]
+        ux, uz = bx - ax, bz - az
+        dist = points
+        for cx in (self.box_near_x, self.box_far_x):
+            for cz in (box_height, 0.0):
+                t = ((cx - ax) * ux + (cz - az) * uz) / jnp.maximum(ux * ux + uz * uz, 1e-12)
+                t = jnp.clip(t, 0.0, 1.0)
+                dist = jnp.minimum(dist, jnp.hypot(ax + t * ux - cx, az + t * uz - cz))
+        return jnp.min(dist - caps[:, 2, 0], axis=-1)
 
     def end_speeds(self, qpos: jax.Array) -> jax.Array:
         """Torso speed between consecutive control-step states ``(..., steps + 1, nq)``: ``(..., steps)``, m/s."""
         pos = self.torso_position(qpos)
         return jnp.linalg.norm(jnp.diff(pos, axis=-2), axis=-1) / self.control_dt
 
-    def trajectory_success(self, qpos: jax.Array) -> jax.Array:
-        """The full test on a trajectory of every control-step state ``(..., num_steps + 1, nq)``."""
+    def trajectory_success(self, qpos: jax.Array, box_height: jax.Array | float | None = None) -> jax.Array:
+        """The full test on a trajectory of every control-step state ``(..., num_steps + 1, nq)``.
+
+        ``box_height`` (m) is needed only when ``max_body_contact`` is finite.
+        """
         qpos = jnp.asarray(qpos)
         if qpos.shape[-2] != self.num_steps + 1:
             raise ValueError(
                 f"expected {self.num_steps + 1} states (every control step), got {qpos.shape[-2]}"
             )
+        contact = None
+        if np.isfinite(self.max_body_contact):
+            if box_height is None:
+                raise ValueError("box_height is needed to test max_body_contact")
+            touching = self.body_box_gap(qpos, box_height) <= BODY_CONTACT_GAP
+            contact = jnp.sum(touching, axis=-1) * self.control_dt
         # The window's states and the one before (the initial state stands in for its own predecessor).
         padded = jnp.concatenate([qpos[..., :1, :], qpos], axis=-2)
         tail = padded[..., -(self.settle_steps + 2) :, :]
@@ -283,6 +376,7 @@ class Task:
             jnp.min(self.uprightness(qpos), axis=-1),
             jnp.max(self.end_speeds(tail), axis=-1),
             jnp.all(self.at_goal(tail[..., 1:, :]), axis=-1),
+            contact,
         )
 
     # ---- actions -------------------------------------------------------------------------
@@ -431,6 +525,7 @@ def _build_registry() -> dict[str, Task]:
         action_scale=1.0,
         mirror=_laikago_mirror(),
         joint_names=C.LAIKAGO_JOINTS,
+        body_geoms=C.LAIKAGO_BODY_GEOMS,
     )
     cheetah = Task(
         name="half_cheetah_jump",
@@ -448,6 +543,7 @@ def _build_registry() -> dict[str, Task]:
         action_scale=1.0,
         mirror=np.eye(6),
         joint_names=C.CHEETAH_JOINTS,
+        body_geoms=C.CHEETAH_BODY_GEOMS,
     )
     return {t.name: t for t in (laikago, cheetah)}
 

@@ -103,6 +103,9 @@ def test_cheetah_command_runs(tmp_path):
         (["--check-mass-noise", "1.5"], "check mass_noise"),
         (["--no-check", "--check-episodes", "4"], "--no-check cannot"),
         (["--mass-noise", "-0.1"], "mass_noise"),
+        (["--retime", "-1"], "retime"),
+        (["--retime", "19"], "retime must be at most"),
+        (["--speed-penalty", "-2"], "speed_penalty"),
     ],
 )
 def test_bad_input_exits_2_with_one_line(tmp_path, capsys, extra, message):

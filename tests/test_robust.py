@@ -99,6 +99,7 @@ def test_aggregate_is_the_mean_or_an_observed_lower_quantile():
         (dict(final_weight=-1.0), "final_weight"),
         (dict(settle_weight=float("nan")), "settle_weight"),
         (dict(tilt_penalty=float("inf")), "tilt_penalty"),
+        (dict(speed_penalty=-1.0), "speed_penalty"),
     ],
 )
 def test_bad_options(kwargs, match):
@@ -164,3 +165,19 @@ def test_tilt_penalty_charges_only_past_the_limit(short_laikago):
     over = np.maximum(np.cos(task.max_tilt) - np.asarray(m.min_uprightness), 0.0)
     assert over[0] == 0.0 and over[1] > 0.05 and over[2] == 0.0
     np.testing.assert_allclose(penalised(knots, 0.0), np.asarray(m.utility) - 50.0 * over, rtol=1e-6)
+
+
+def test_speed_penalty_charges_only_past_the_settle_speed(short_laikago):
+    # 0.1 s end window; a 0.3 m/s limit that the home pose held (settling onto its feet) keeps and
+    # the +-1.5 rad motions exceed.
+    task = dataclasses.replace(short_laikago, settle_time=0.1, settle_speed=0.3)
+    knots = jnp.zeros((3, 20, 6)).at[1].set(1.5).at[2].set(-1.5)
+    plain = mc.make_fitness(task, 20, "native")
+    penalised = mc.make_fitness(task, 20, "native", speed_penalty=7.0)
+    m = plain.metrics(knots, 0.0)
+    too_fast = np.maximum(np.asarray(m.end_speed) - task.settle_speed, 0.0)
+    assert too_fast[0] == 0.0 and too_fast[1] > 0.05 and too_fast[2] > 0.05
+    np.testing.assert_allclose(penalised(knots, 0.0), np.asarray(m.utility) - 7.0 * too_fast, rtol=1e-6)
+    # It charges, never rewards, and leaves the success test alone.
+    pm = penalised.metrics(knots, 0.0)
+    np.testing.assert_array_equal(np.asarray(pm.success), np.asarray(m.success))
