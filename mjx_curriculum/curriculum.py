@@ -665,6 +665,7 @@ def _run(
         """The stage's start: ``knots`` or its best retiming (``config.retime``), and what was done."""
         if config.retime == 0:
             return knots, None
+        t0 = time.perf_counter()
         shifted, shifts = retime_lib.candidates(knots, config.retime)
         if all(np.array_equal(c, knots) for c in shifted):  # e.g. the home pose held: nothing to move
             return knots, None
@@ -678,6 +679,7 @@ def _run(
             "utility_before": float(scores[0]),
             "utility_after": float(scores[best]),
             "shift": None if best == 0 else shifts[best - 1].to_dict(),
+            "time_s": time.perf_counter() - t0,  # part of the stage's wall_time_s
         }
         return (knots if best == 0 else shifted[best - 1]), info
 
@@ -703,11 +705,13 @@ def _run(
         progress_state.setdefault("retime", None)
         progress_state.setdefault("retime_rollouts", 0)
     else:
-        start_knots, progress_state["retime"] = retimed(start_knots, envs[0], 0)
-        start = jnp.asarray(start_knots.reshape(-1))
-        progress_state["initial_utility"] = utility_of(start, envs[0])
-        progress_state["initial_knots"] = start_knots.reshape(-1).tolist()
-        carry = fresh_carry(0, start, None, objective_of(start, envs[0], 0))
+        with _CompileTimer() as start_timer:  # the start's evaluations compile too (on MJX)
+            start_knots, progress_state["retime"] = retimed(start_knots, envs[0], 0)
+            start = jnp.asarray(start_knots.reshape(-1))
+            progress_state["initial_utility"] = utility_of(start, envs[0])
+            progress_state["initial_knots"] = start_knots.reshape(-1).tolist()
+            carry = fresh_carry(0, start, None, objective_of(start, envs[0], 0))
+        progress_state["compile_time"] += start_timer.seconds
     stage_results = [_stage_from_json(s) for s in progress_state["stages"]]
 
     _PROGRESS[0] = progress
@@ -777,7 +781,9 @@ def _run(
                     body_contact_time=float(m.body_contact_time[0]),
                     restarts=int(carry["restarts"]),
                     refinement=refinement,
-                    wall_time=time.perf_counter() - stage_t0,
+                    wall_time=time.perf_counter()
+                    - stage_t0
+                    + (progress_state["retime"] or {}).get("time_s", 0.0),
                     # After the stage's clock: the check is not part of its time to solve.
                     check=None if checker is None else checker(best_knots, env, stage),
                     retime=progress_state["retime"],

@@ -90,6 +90,7 @@ _STAGE = {
                 "candidates": {"type": "integer", "minimum": 1},
                 "utility_before": {"type": ["number", "null"]},
                 "utility_after": {"type": ["number", "null"]},
+                "time_s": {"type": "number", "minimum": 0},
                 "shift": {
                     "type": ["object", "null"],
                     "required": ["direction", "index", "length"],

@@ -82,6 +82,7 @@ def test_curriculum_starts_each_stage_at_the_best_retiming(short_cheetah):
         chosen = warm if info["shift"] is None else stack[shifts.index(Shift(**info["shift"]))]
         np.testing.assert_array_equal(s.initial_knots, chosen)
         assert s.initial_utility == pytest.approx(scores.max(), abs=1e-4)
+        assert s.wall_time >= info["time_s"] > 0  # the batch is part of the stage's time
         assert s.summary()["retime"] == info
         assert cur._stage_from_json(cur._stage_to_json(s)).retime == info
     assert any(s.retime["shift"] is not None for s in r.stages)  # the test exercises a retiming
