@@ -311,7 +311,7 @@ class Task:
         box (the smallest of its points' distances to the rectangle, sampled at
         17 points including the ends, and of the box's corners' distances
         to the axis); a capsule sunk into the box reads ``-radius`` or less.
-        tests/test_tasks.py checks it against ``mujoco.mj_geomDistance``. A
+        tests/test_contact.py checks it against ``mujoco.mj_geomDistance``. A
         task without body geoms has an infinite gap.
         """
         caps = self._ids["body_capsules"]
