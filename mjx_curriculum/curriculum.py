@@ -647,19 +647,16 @@ def _run(
         # stage, so "best so far" compares like with like. The stage's report uses another draw.
         return jax.random.fold_in(jax.random.PRNGKey(config.seed), 2_000_000 + stage)
 
-    def objective_of(flat: jax.Array, env: EnvParams, stage: int) -> float:
-        """What the search maximises: the nominal utility, or the robust score of the stage's episodes."""
-        if not search.robust:
-            return utility_of(flat, env)
-        knots = jnp.reshape(flat, (1, *search.knot_shape))
-        return float(search.evaluate_episodes(knots, env, episodes_key(stage)).score[0])
-
-    def objective_batch(knots: np.ndarray, env: EnvParams, stage: int) -> np.ndarray:
-        """The search's objective of each of ``knots`` ``(C, N, action_dim)``, in one call."""
+    def objective_batch(knots: Any, env: EnvParams, stage: int) -> np.ndarray:
+        """What the search maximises, for each of ``knots`` ``(C, N, action_dim)`` in one call: the
+        nominal utility, or the robust score of the stage's episodes."""
         batch = jnp.asarray(knots, jnp.float32)
         if not search.robust:
             return np.asarray(search.evaluate(batch, env).utility)
         return np.asarray(search.evaluate_episodes(batch, env, episodes_key(stage)).score)
+
+    def objective_of(flat: jax.Array, env: EnvParams, stage: int) -> float:
+        return float(objective_batch(jnp.reshape(flat, (1, *search.knot_shape)), env, stage)[0])
 
     def retimed(knots: np.ndarray, env: EnvParams, stage: int) -> tuple[np.ndarray, dict | None]:
         """The stage's start: ``knots`` or its best retiming (``config.retime``), and what was done."""
