@@ -2,17 +2,8 @@
 
 from mjx_curriculum import check, checkpoint, rbf, refine, retime, robust, tasks
 from mjx_curriculum.check import CheckConfig, make_check
-from mjx_curriculum.curriculum import (
-    STRATEGIES,
-    CurriculumConfig,
-    CurriculumResult,
-    EnvAxis,
-    Progress,
-    StageResult,
-    default_population,
-    run_baseline,
-    run_curriculum,
-)
+from mjx_curriculum.config import STRATEGIES, CurriculumConfig, EnvAxis, default_population
+from mjx_curriculum.curriculum import run_baseline, run_curriculum
 from mjx_curriculum.fitness import (
     DIVERGED_UTILITY,
     EpisodeMetrics,
@@ -24,6 +15,7 @@ from mjx_curriculum.fitness import (
 )
 from mjx_curriculum.rbf import RBFBasis, decode, interpolation_matrix, make_basis
 from mjx_curriculum.refine import RefineConfig, RefineTrace, make_refiner
+from mjx_curriculum.results import CurriculumResult, Progress, StageResult
 from mjx_curriculum.tasks import EnvParams, Task, with_box_height, with_env
 
 __version__ = "0.1.0"

@@ -14,6 +14,7 @@ import pytest
 
 import mjx_curriculum as mc
 from mjx_curriculum import curriculum as cur
+from mjx_curriculum import search as search_lib
 
 TINY = dict(heights=(0.0, 0.05, 0.1), generations=3, population=8, backend="native", seed=3)
 
@@ -53,7 +54,7 @@ def test_warm_start_passes_previous_best(tiny_result):
 def test_strategy_init_uses_the_given_mean(tiny_task):
     config = mc.CurriculumConfig(**TINY)
     fitness = mc.make_fitness(tiny_task, 20, "native")
-    search = cur._Search(tiny_task, config, fitness, "curriculum", 3)
+    search = search_lib.Search(tiny_task, config, fitness, "curriculum", 3)
     mean = jnp.arange(120, dtype=jnp.float32) / 100
     state = search.start(cur.jax.random.PRNGKey(0), mean, search.covariance_of(None), jnp.asarray(False))
     np.testing.assert_allclose(state.mean, mean)
@@ -270,7 +271,7 @@ def test_restart_on_stagnation(tiny_task):
         assert np.all(np.abs(s.sigma_per_generation[~stalled] - 0.05) > 1e-4)
         assert s.best_utility >= running[-1] - 1e-3
         assert s.summary()["restarts"] == s.restarts
-        assert cur._stage_from_json(cur._stage_to_json(s)).restarts == s.restarts
+        assert mc.StageResult.from_json(s.to_json()).restarts == s.restarts
     # Without it, no restarts (and the tiny run above with the default matches earlier behaviour).
     plain = mc.run_curriculum(tiny_task, mc.CurriculumConfig(**dict(TINY, heights=(0.0,), generations=8)))
     assert plain.stages[0].restarts == 0
@@ -315,7 +316,7 @@ def test_stop_when_solved_reports_the_evaluation_that_stopped(tiny_task, monkeyp
         tiny_task, success_radius=1e3, upright_angle=np.pi, clearance=-1e3, settle_speed=1e6, max_tilt=np.pi
     )
 
-    class Flaky(cur._Search):
+    class Flaky(search_lib.Search):
         def __init__(self, *args, **kwargs):
             super().__init__(*args, **kwargs)
             seen, evaluate = {}, self.evaluate
@@ -328,7 +329,7 @@ def test_stop_when_solved_reports_the_evaluation_that_stopped(tiny_task, monkeyp
 
             self.evaluate = flaky
 
-    monkeypatch.setattr(cur, "_Search", Flaky)
+    monkeypatch.setattr(search_lib, "Search", Flaky)
     config = mc.CurriculumConfig(**dict(TINY, generations=6, checkpoint_every=2), stop_when_solved=True)
     result = mc.run_curriculum(easy, config)
     assert [s.generations for s in result.stages] == [2, 2, 2] and result.solved
@@ -357,7 +358,7 @@ def test_ctrl_c_in_progress_callback_keeps_the_chunk(tiny_task, tmp_path):
 def test_ctrl_c_wrapped_by_xla_is_a_keyboard_interrupt(tiny_task, monkeypatch):
     # Ctrl-C during a host callback (e.g. the native rollout) comes out of XLA as a runtime error.
     def search_raising(message):
-        class Raising(cur._Search):
+        class Raising(search_lib.Search):
             def __init__(self, *args, **kwargs):
                 super().__init__(*args, **kwargs)
 
@@ -368,9 +369,11 @@ def test_ctrl_c_wrapped_by_xla_is_a_keyboard_interrupt(tiny_task, monkeypatch):
 
         return Raising
 
-    monkeypatch.setattr(cur, "_Search", search_raising("INTERNAL: CpuCallback error: KeyboardInterrupt"))
+    monkeypatch.setattr(
+        search_lib, "Search", search_raising("INTERNAL: CpuCallback error: KeyboardInterrupt")
+    )
     with pytest.raises(KeyboardInterrupt):
         mc.run_curriculum(tiny_task, mc.CurriculumConfig(**TINY))
-    monkeypatch.setattr(cur, "_Search", search_raising("INTERNAL: out of memory"))
+    monkeypatch.setattr(search_lib, "Search", search_raising("INTERNAL: out of memory"))
     with pytest.raises(cur.jax.errors.JaxRuntimeError, match="out of memory"):
         mc.run_curriculum(tiny_task, mc.CurriculumConfig(**TINY))

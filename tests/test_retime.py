@@ -6,7 +6,6 @@ import numpy as np
 import pytest
 
 import mjx_curriculum as mc
-from mjx_curriculum import curriculum as cur
 from mjx_curriculum.retime import Shift, candidates, num_candidates
 
 
@@ -84,7 +83,7 @@ def test_curriculum_starts_each_stage_at_the_best_retiming(short_cheetah):
         assert s.initial_utility == pytest.approx(scores.max(), abs=1e-4)
         assert s.wall_time >= info["time_s"] > 0  # the batch is part of the stage's time
         assert s.summary()["retime"] == info
-        assert cur._stage_from_json(cur._stage_to_json(s)).retime == info
+        assert mc.StageResult.from_json(s.to_json()).retime == info
     assert any(s.retime["shift"] is not None for s in r.stages)  # the test exercises a retiming
     # The candidates' rollouts are part of the run's cost.
     per_rollout = short_cheetah.num_steps * short_cheetah.n_substeps

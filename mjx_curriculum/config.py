@@ -1,0 +1,250 @@
+"""A run's configuration: the curriculum, the search and the fitness options, validated.
+
+:class:`CurriculumConfig` is everything that defines a run and its checkpoint fingerprint;
+:class:`EnvAxis` interpolates a further environment field (friction, force limits) across the
+stages beside the box height.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+from typing import Any
+
+import evosax.algorithms as ea
+import numpy as np
+
+from mjx_curriculum import check as check_lib
+from mjx_curriculum import fitness as fitness_lib
+from mjx_curriculum import refine as refine_lib
+from mjx_curriculum import robust as robust_lib
+from mjx_curriculum.tasks import EnvParams, Task
+
+__all__ = ["ENV_FIELDS", "STRATEGIES", "CurriculumConfig", "EnvAxis", "default_population"]
+
+STRATEGIES: dict[str, type] = {
+    "CMA_ES": ea.CMA_ES,
+    "Sep_CMA_ES": ea.Sep_CMA_ES,
+    "SNES": ea.SNES,
+}
+
+ENV_FIELDS = tuple(f.name for f in dataclasses.fields(EnvParams))
+
+
+def default_population(num_dims: int) -> int:
+    """CMA-ES's default population ``4 + floor(3 ln n)`` (18 for 120 parameters)."""
+    return 4 + math.floor(3 * math.log(num_dims))
+
+
+@dataclasses.dataclass(frozen=True)
+class EnvAxis:
+    """One environment field interpolated linearly from ``base`` to ``target``.
+
+    ``field`` is an :class:`~mjx_curriculum.tasks.EnvParams` field:
+    ``box_height`` (m), ``friction_scale`` or ``force_scale``.
+    """
+
+    field: str
+    base: float
+    target: float
+
+    def __post_init__(self):
+        if self.field not in ENV_FIELDS:
+            raise ValueError(f"unknown environment field {self.field!r}; valid: {', '.join(ENV_FIELDS)}")
+        for name in ("base", "target"):
+            if not math.isfinite(getattr(self, name)):
+                raise ValueError(f"EnvAxis.{name} must be finite, got {getattr(self, name)}")
+
+    def values(self, stages: int) -> np.ndarray:
+        return np.linspace(self.base, self.target, stages)
+
+
+@dataclasses.dataclass(frozen=True)
+class CurriculumConfig:
+    """Everything that defines a run (and its checkpoint fingerprint).
+
+    Attributes:
+      stages: M; default ``len(heights)`` or the task's curriculum length.
+      heights: box height per stage, m, non-decreasing; default the task's
+        curriculum (or ``linspace(0, task target, stages)`` when only
+        ``stages`` is given).
+      axes: further interpolated fields (friction, force limits), each an
+        :class:`EnvAxis`; box height is interpolated through ``heights``.
+      generations: K, generations per stage (the baseline gets M x K).
+      population: members per generation; default CMA-ES's for the dimension.
+      sigma: initial step size at every stage start, knot units (rad for the Laikago).
+      sigma_max: upper bound on the step size during the search (the strategy's
+        ``std_max``); default none (evosax's 1e8).
+      sigma_min: lower bound on the step size (``std_min``; CMA_ES and
+        Sep_CMA_ES). A long stagnating run otherwise lets it underflow (seen:
+        1e-38 after 8000 generations, then NaN and every member diverged).
+      strategy: ``"CMA_ES"`` (default), ``"Sep_CMA_ES"`` or ``"SNES"``.
+      seed: PRNG seed.
+      num_points: N, knots per action dimension.
+      backend: fitness backend, ``"auto"``, ``"mjx"`` or ``"native"``.
+      continue_on_failure: go on after a stage whose best member fails.
+      keep_covariance: start each stage with the previous stage's covariance
+        (CMA-ES family only) instead of the identity.
+      checkpoint_every: generations between checkpoints (and the length of the
+        compiled chunk); default K (one chunk per stage).
+      stop_when_solved: end a stage at the first chunk boundary (every
+        ``checkpoint_every`` generations) where its best member is a success,
+        instead of running all K generations; the baseline likewise stops once
+        solved. Measures time to solve; the stage's ``generations`` is what ran.
+      restart_patience: restart the strategy (see the module docstring) after
+        this many generations without a better best member; default none
+        (never). The stage's generation budget is unchanged.
+      restart_sigma: step size of a restart, knot units; default ``sigma``.
+      retime: at each stage start, also evaluate the warm start run 1 to
+        ``retime`` knot intervals (``T / N`` each) earlier or later
+        (``mjx_curriculum.retime``), in one batch, and start the strategy at
+        the best of them; 0 (default) is off. Costs one batch of
+        ``2 (N - 1) retime - retime (retime + 1)`` extra rollouts (times the
+        episodes) a stage: 160 for N = 20 and retime 5; counted in ``env_steps``.
+      refine: a :class:`~mjx_curriculum.refine.RefineConfig` to refine each
+        stage's best by gradient ascent after CMA-ES; default none (off).
+      check: a :class:`~mjx_curriculum.check.CheckConfig`: each stage's best
+        (and the baseline's) is replayed in C MuJoCo and rolled out in
+        perturbed episodes, and the outcome reported; default none (off). It
+        measures only: the search and the checkpoint fingerprint ignore it.
+      fitness_options: a :class:`~mjx_curriculum.fitness.FitnessOptions`.
+    """
+
+    stages: int | None = None
+    heights: tuple[float, ...] | None = None
+    axes: tuple[EnvAxis, ...] = ()
+    generations: int = 100
+    population: int | None = None
+    sigma: float = 0.3
+    sigma_max: float | None = None
+    sigma_min: float = 1e-6
+    strategy: str = "CMA_ES"
+    seed: int = 0
+    num_points: int = 20
+    backend: str = "auto"
+    continue_on_failure: bool = False
+    keep_covariance: bool = False
+    checkpoint_every: int | None = None
+    stop_when_solved: bool = False
+    restart_patience: int | None = None
+    restart_sigma: float | None = None
+    retime: int = 0
+    refine: refine_lib.RefineConfig | None = None
+    check: check_lib.CheckConfig | None = None
+    fitness_options: fitness_lib.FitnessOptions = dataclasses.field(
+        default_factory=fitness_lib.FitnessOptions
+    )
+
+    def __post_init__(self):
+        if self.heights is not None:
+            object.__setattr__(self, "heights", tuple(float(h) for h in self.heights))
+            hs = np.asarray(self.heights)
+            if hs.size == 0:
+                raise ValueError("heights must not be empty")
+            if not np.all(np.isfinite(hs)) or np.any(hs < 0):
+                raise ValueError(f"heights must be finite and >= 0, got {self.heights}")
+            if np.any(np.diff(hs) < 0):
+                raise ValueError(f"heights must be non-decreasing, got {self.heights}")
+            if self.stages is not None and self.stages != hs.size:
+                raise ValueError(f"stages={self.stages} but {hs.size} heights were given")
+        if self.stages is not None and (not isinstance(self.stages, int) or self.stages < 1):
+            raise ValueError(f"stages must be an integer >= 1, got {self.stages!r}")
+        object.__setattr__(self, "axes", tuple(self.axes))
+        fields = [a.field for a in self.axes]
+        if "box_height" in fields:
+            raise ValueError("interpolate box height through `heights`, not an EnvAxis")
+        if len(set(fields)) != len(fields):
+            raise ValueError(f"each field may be interpolated once, got {fields}")
+        if not isinstance(self.generations, int) or self.generations < 1:
+            raise ValueError(f"generations must be an integer >= 1, got {self.generations!r}")
+        if self.population is not None and (not isinstance(self.population, int) or self.population < 2):
+            raise ValueError(f"population must be an integer >= 2, got {self.population!r}")
+        if not (math.isfinite(self.sigma) and self.sigma > 0):
+            raise ValueError(f"sigma must be > 0, got {self.sigma}")
+        if self.sigma_max is not None and not (
+            math.isfinite(self.sigma_max) and self.sigma_max >= self.sigma
+        ):
+            raise ValueError(f"sigma_max must be >= sigma ({self.sigma}), got {self.sigma_max}")
+        if not (math.isfinite(self.sigma_min) and 0 <= self.sigma_min <= self.sigma):
+            raise ValueError(f"sigma_min must be in [0, sigma ({self.sigma})], got {self.sigma_min}")
+        if self.sigma_max is not None and self.strategy == "SNES":
+            raise ValueError("sigma_max is supported by CMA_ES and Sep_CMA_ES, not SNES")
+        if self.strategy not in STRATEGIES:
+            raise ValueError(f"unknown strategy {self.strategy!r}; valid: {', '.join(STRATEGIES)}")
+        if not isinstance(self.num_points, int) or self.num_points < 2:
+            raise ValueError(f"num_points must be an integer >= 2, got {self.num_points!r}")
+        if self.backend not in fitness_lib.BACKENDS:
+            raise ValueError(f"unknown backend {self.backend!r}; valid: {', '.join(fitness_lib.BACKENDS)}")
+        if self.checkpoint_every is not None and (
+            not isinstance(self.checkpoint_every, int) or self.checkpoint_every < 1
+        ):
+            raise ValueError(f"checkpoint_every must be an integer >= 1, got {self.checkpoint_every!r}")
+        if self.restart_patience is not None and (
+            not isinstance(self.restart_patience, int) or self.restart_patience < 1
+        ):
+            raise ValueError(f"restart_patience must be an integer >= 1, got {self.restart_patience!r}")
+        if not isinstance(self.retime, int) or isinstance(self.retime, bool) or self.retime < 0:
+            raise ValueError(f"retime must be an integer >= 0, got {self.retime!r}")
+        if self.retime > self.num_points - 2:
+            raise ValueError(
+                f"retime must be at most num_points - 2 = {self.num_points - 2} (the first and last "
+                f"knots are kept), got {self.retime}"
+            )
+        if self.refine is not None and not robust_lib.is_nominal(self.fitness_options):
+            raise ValueError("refine supports the nominal fitness only (episodes=1, no noise)")
+        if self.restart_sigma is not None:
+            if not (math.isfinite(self.restart_sigma) and self.restart_sigma > 0):
+                raise ValueError(f"restart_sigma must be > 0, got {self.restart_sigma}")
+            if self.sigma_max is not None and self.restart_sigma > self.sigma_max:
+                raise ValueError(
+                    f"restart_sigma ({self.restart_sigma}) must not exceed sigma_max ({self.sigma_max})"
+                )
+
+    # ---- resolution against a task ------------------------------------------------------------
+    def resolved_heights(self, task: Task) -> tuple[float, ...]:
+        if self.heights is not None:
+            heights = self.heights
+        elif self.stages is None or self.stages == len(task.heights):
+            heights = task.heights
+        else:
+            heights = tuple(np.linspace(0.0, task.heights[-1], self.stages).tolist())
+        if max(heights) > task.max_box_height + 1e-9:
+            raise ValueError(
+                f"heights up to {max(heights)} m exceed the task's limit {task.max_box_height} m"
+            )
+        return tuple(float(h) for h in heights)
+
+    def stage_envs(self, task: Task) -> list[EnvParams]:
+        """The M environments, base to target."""
+        heights = self.resolved_heights(task)
+        values = {"box_height": np.asarray(heights)}
+        for axis in self.axes:
+            values[axis.field] = axis.values(len(heights))
+        envs = []
+        for i in range(len(heights)):
+            env = EnvParams(**{k: float(v[i]) for k, v in values.items()})
+            task.check_env(env)
+            envs.append(env)
+        return envs
+
+    def resolved_population(self, task: Task) -> int:
+        return self.population or default_population(self.num_points * task.action_dim)
+
+    def to_dict(self) -> dict[str, Any]:
+        d = dataclasses.asdict(self)
+        d["axes"] = [dataclasses.asdict(a) for a in self.axes]
+        return d
+
+    @classmethod
+    def from_dict(cls, d: dict[str, Any]) -> CurriculumConfig:
+        """The inverse of :meth:`to_dict` (e.g. a run folder's ``config.json``)."""
+        d = dict(d)
+        d["axes"] = tuple(EnvAxis(**a) for a in d.get("axes", ()))
+        d["fitness_options"] = fitness_lib.FitnessOptions(**d.get("fitness_options", {}))
+        if d.get("refine") is not None:
+            d["refine"] = refine_lib.RefineConfig(**d["refine"])
+        if d.get("check") is not None:
+            d["check"] = check_lib.CheckConfig(**d["check"])
+        if d.get("heights") is not None:
+            d["heights"] = tuple(d["heights"])
+        return cls(**d)

@@ -1,0 +1,185 @@
+"""What a run reports: per-generation progress, each stage's result and the whole run's.
+
+Every result round-trips through JSON (:meth:`StageResult.to_json`, :meth:`StageResult.from_json`):
+the checkpoint keeps finished stages that way, and ``metrics.json`` holds their summaries.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from typing import Any, NamedTuple
+
+import numpy as np
+
+__all__ = ["CurriculumResult", "Progress", "StageResult"]
+
+_ARRAYS = (
+    "best_knots",
+    "initial_knots",
+    "best_per_generation",
+    "mean_per_generation",
+    "sigma_per_generation",
+)
+
+
+class Progress(NamedTuple):
+    """One generation's report to the host, for progress bars."""
+
+    run: str  # "curriculum" or "baseline"
+    stage: int
+    generation: int
+    generations: int
+    best_utility: float
+    mean_utility: float
+    best_so_far: float
+    solved_stages: int = 0  # stages of this run solved so far
+
+
+@dataclasses.dataclass
+class StageResult:
+    """One stage's outcome."""
+
+    index: int
+    env: dict[str, float]
+    generations: int
+    best_utility: float
+    success: bool
+    best_knots: np.ndarray
+    initial_knots: np.ndarray
+    best_per_generation: np.ndarray
+    mean_per_generation: np.ndarray
+    sigma_per_generation: np.ndarray  # the strategy's step size after each generation (mean over dims)
+    initial_utility: float
+    final_position: list[float]
+    goal_distance: float
+    uprightness: float
+    max_height: float
+    diverged: bool
+    wall_time: float
+    # Over R perturbed episodes (FitnessOptions.episodes / noise); None for the nominal fitness.
+    robust_utility: float | None = None
+    success_rate: float | None = None
+    min_uprightness: float | None = None  # lowest cos(tilt) of the torso over the episode
+    end_speed: float | None = None  # largest torso speed over the end window (Task.settle_time), m/s
+    body_contact_time: float | None = None  # s that the torso body's geoms touched the box
+    restarts: int = 0  # strategy restarts within the stage (CurriculumConfig.restart_patience)
+    refinement: dict[str, Any] | None = None  # what gradient refinement did (CurriculumConfig.refine)
+    check: dict[str, Any] | None = None  # replay and perturbed episodes (CurriculumConfig.check)
+    retime: dict[str, Any] | None = None  # how the stage's start was retimed (CurriculumConfig.retime)
+
+    def summary(self) -> dict[str, Any]:
+        return {
+            "index": self.index,
+            "env": self.env,
+            "generations": self.generations,
+            "best_utility": self.best_utility,
+            "initial_utility": self.initial_utility,
+            "success": self.success,
+            "final_position": self.final_position,
+            "goal_distance": self.goal_distance,
+            "uprightness": self.uprightness,
+            "max_height": self.max_height,
+            "diverged": self.diverged,
+            "wall_time_s": self.wall_time,
+            "robust_utility": self.robust_utility,
+            "success_rate": self.success_rate,
+            "min_uprightness": self.min_uprightness,
+            "end_speed": self.end_speed,
+            "body_contact_time_s": self.body_contact_time,
+            "restarts": self.restarts,
+            "refinement": self.refinement,
+            "check": self.check,
+            "retime": self.retime,
+        }
+
+    def to_json(self) -> dict[str, Any]:
+        """:meth:`summary` plus the knots and learning curves, as lists (what a checkpoint keeps)."""
+        d = self.summary()
+        for name in _ARRAYS:
+            d[name] = getattr(self, name).tolist()
+        return d
+
+    @classmethod
+    def from_json(cls, d: dict[str, Any]) -> StageResult:
+        """The inverse of :meth:`to_json`; fields added since read their defaults from older files."""
+        return cls(
+            index=d["index"],
+            env=d["env"],
+            generations=d["generations"],
+            best_utility=d["best_utility"],
+            success=d["success"],
+            **{name: np.asarray(d[name], np.float32) for name in _ARRAYS},
+            initial_utility=d["initial_utility"],
+            final_position=d["final_position"],
+            goal_distance=d["goal_distance"],
+            uprightness=d["uprightness"],
+            max_height=d["max_height"],
+            diverged=d["diverged"],
+            wall_time=d["wall_time_s"],
+            robust_utility=d.get("robust_utility"),
+            success_rate=d.get("success_rate"),
+            min_uprightness=d.get("min_uprightness"),
+            end_speed=d.get("end_speed"),
+            body_contact_time=d.get("body_contact_time_s"),
+            restarts=d.get("restarts", 0),
+            refinement=d.get("refinement"),
+            check=d.get("check"),
+            retime=d.get("retime"),
+        )
+
+
+@dataclasses.dataclass
+class CurriculumResult:
+    """A whole run: the stages done, where it stopped, and its timing."""
+
+    run: str
+    task: str
+    backend: str
+    population: int
+    config: dict[str, Any]
+    stages: list[StageResult]
+    planned_stages: int
+    failed_stage: int | None  # first stage whose best member failed
+    wall_time: float
+    compile_time: float
+    env_steps: int
+
+    @property
+    def solved(self) -> bool:
+        """Every planned stage ran and the last one succeeded."""
+        return len(self.stages) == self.planned_stages and self.stages[-1].success
+
+    @property
+    def best_knots(self) -> np.ndarray:
+        return self.stages[-1].best_knots
+
+    def last_solved(self) -> StageResult | None:
+        solved = [s for s in self.stages if s.success]
+        return solved[-1] if solved else None
+
+    def summary(self) -> dict[str, Any]:
+        return {
+            "run": self.run,
+            "task": self.task,
+            "backend": self.backend,
+            "population": self.population,
+            "planned_stages": self.planned_stages,
+            "completed_stages": len(self.stages),
+            "failed_stage": self.failed_stage,
+            "solved": self.solved,
+            "wall_time_s": self.wall_time,
+            "compile_time_s": self.compile_time,
+            "env_steps": self.env_steps,
+            "stages": [s.summary() for s in self.stages],
+        }
+
+    def arrays(self) -> dict[str, np.ndarray]:
+        """Arrays for ``np.savez``: per stage best knots and learning curves."""
+        out = {}
+        for s in self.stages:
+            out[f"stage{s.index}_best_knots"] = s.best_knots
+            out[f"stage{s.index}_initial_knots"] = s.initial_knots
+            out[f"stage{s.index}_best_per_generation"] = s.best_per_generation
+            out[f"stage{s.index}_mean_per_generation"] = s.mean_per_generation
+            out[f"stage{s.index}_sigma_per_generation"] = s.sigma_per_generation
+        return out
