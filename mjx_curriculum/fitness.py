@@ -28,10 +28,10 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 from jax.sharding import Mesh
-from mujoco import mjx
 
 from mjx_curriculum import _native, rbf, robust, sharding
 from mjx_curriculum import tasks as tasks_lib
+from mjx_curriculum._mjx import mjx
 from mjx_curriculum.tasks import EnvParams, Task
 
 __all__ = [

@@ -19,9 +19,9 @@ import jax.numpy as jnp
 import mujoco
 import numpy as np
 from flax import struct
-from mujoco import mjx
 
 from mjx_curriculum import constants as C
+from mjx_curriculum._mjx import mjx
 
 __all__ = [
     "EnvParams",

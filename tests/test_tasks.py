@@ -1,4 +1,6 @@
 import dataclasses
+import subprocess
+import sys
 
 import jax
 import jax.numpy as jnp
@@ -10,6 +12,16 @@ from mujoco import mjx
 import mjx_curriculum as mc
 from mjx_curriculum import constants as C
 from mjx_curriculum import tasks as tasks_lib
+
+
+def test_import_prints_nothing():
+    # MJX announces on stdout that its optional Warp implementation is missing; the package, which
+    # does not use it, keeps every command's output free of that notice.
+    out = subprocess.run(
+        [sys.executable, "-c", "import mjx_curriculum"], capture_output=True, text=True, check=True
+    )
+    assert out.stdout == ""
+    assert "warp" not in out.stderr.lower()
 
 
 def test_registry_and_unknown_name():
