@@ -88,7 +88,12 @@ def build_parser(task_name: str, description: str) -> argparse.ArgumentParser:
     p.add_argument("--sigma", type=float, help="initial step size at each stage start, knot units")
     p.add_argument("--sigma-max", type=float, help="upper bound on the step size (CMA_ES, Sep_CMA_ES)")
     p.add_argument("--seed", type=int, default=0)
-    p.add_argument("--backend", default="auto", help="auto, mjx or native")
+    p.add_argument(
+        "--backend",
+        default="auto",
+        help="auto (default: mjx on a GPU or TPU when a generation has at least "
+        f"{AUTO_MJX_MIN_ROLLOUTS} rollouts, else native), mjx or native",
+    )
     p.add_argument("--strategy", default="CMA_ES", help="CMA_ES, Sep_CMA_ES or SNES")
     p.add_argument("--num-points", type=int, help="RBF target points N per action dimension")
     p.add_argument(
@@ -235,13 +240,33 @@ def _fail(message: str) -> None:
     raise SystemExit(2)
 
 
+# Below this many rollouts a generation, MJX on a GPU is latency-bound (2000 sequential steps for
+# the Laikago) and MuJoCo's C rollout on the host's cores is faster: on one H100 with 16 host cores
+# the two were equal at about 1024 Laikago members (benchmarks/NOTES.md item 12), and the quick
+# preset's 32 members took about 3 s a generation on MJX against 0.6 s on a 2-core CPU (item 31).
+AUTO_MJX_MIN_ROLLOUTS = 1024
+
+
+def _auto_backend(args, task, mc) -> str:
+    """``--backend auto``: MJX on an accelerator for wide generations, the native rollout otherwise."""
+    machine = mc.default_backend()
+    if machine != "mjx":
+        return machine
+    preset = PRESETS[args.preset]
+    population = args.population or preset.get("mjx", {}).get("population") or preset.get("population")
+    if population is None:
+        num_points = args.num_points or preset["num_points"]
+        population = mc.default_population(num_points * task.action_dim)
+    return "mjx" if population * (args.episodes or 1) >= AUTO_MJX_MIN_ROLLOUTS else "native"
+
+
 def resolve_config(args, task, mc):
     if args.preset not in PRESETS:
         _fail(f"unknown preset {args.preset!r}; valid presets: {', '.join(PRESETS)}")
     backend = args.backend
     if backend not in ("auto", "mjx", "native"):
         _fail(f"unknown backend {backend!r}; valid backends: auto, mjx, native")
-    resolved_backend = mc.default_backend() if backend == "auto" else backend
+    resolved_backend = _auto_backend(args, task, mc) if backend == "auto" else backend
     preset = dict(PRESETS[args.preset])
     preset.update(preset.pop(resolved_backend, {}))
     preset.pop("mjx", None)

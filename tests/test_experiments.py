@@ -182,6 +182,32 @@ def test_fast_preset_per_backend_and_task_options():
     assert paper.fitness_options == mc.FitnessOptions() and not paper.stop_when_solved
 
 
+@pytest.mark.parametrize(
+    "flags, on_gpu",
+    [
+        ([], "mjx"),  # fast: 2048 members
+        (["--preset", "quick"], "native"),  # 32 members: latency-bound on a GPU
+        (["--preset", "paper"], "native"),  # CMA-ES's default, 18
+        (["--preset", "quick", "--population", "1024"], "mjx"),
+        (["--population", "256"], "native"),
+        (["--population", "256", "--episodes", "8"], "mjx"),  # 2048 rollouts a generation
+    ],
+)
+def test_auto_backend_follows_the_generation_width(monkeypatch, flags, on_gpu):
+    import mjx_curriculum as mc
+
+    parse = _cli.build_parser("laikago_jump", "t").parse_args
+    task = mc.tasks.get("laikago_jump")
+    monkeypatch.setattr(mc, "default_backend", lambda: "mjx")  # as on a GPU host
+    config = _cli.resolve_config(parse(flags), task, mc)
+    assert config.backend == on_gpu
+    if not flags:  # the preset's numbers follow the backend chosen
+        assert config.population == 2048
+    monkeypatch.setattr(mc, "default_backend", lambda: "native")  # a CPU host
+    assert _cli.resolve_config(parse(flags), task, mc).backend == "native"
+    assert _cli.resolve_config(parse([*flags, "--backend", "mjx"]), task, mc).backend == "mjx"
+
+
 def test_init_from_run_folder_and_npz(run_folder, tmp_path, capsys):
     metrics = json.loads((run_folder / "metrics.json").read_text())
     args = [*FAST, "--no-video", "--skip-baseline", "--stages", "1"]
