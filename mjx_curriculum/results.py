@@ -20,6 +20,8 @@ _ARRAYS = (
     "mean_per_generation",
     "sigma_per_generation",
 )
+# Fields whose name in metrics.json carries its unit.
+_JSON_NAMES = {"wall_time": "wall_time_s", "body_contact_time": "body_contact_time_s"}
 
 
 class Progress(NamedTuple):
@@ -68,28 +70,11 @@ class StageResult:
     retime: dict[str, Any] | None = None  # how the stage's start was retimed (CurriculumConfig.retime)
 
     def summary(self) -> dict[str, Any]:
+        """Every field but the arrays, under its ``metrics.json`` name (times in ``*_s``)."""
         return {
-            "index": self.index,
-            "env": self.env,
-            "generations": self.generations,
-            "best_utility": self.best_utility,
-            "initial_utility": self.initial_utility,
-            "success": self.success,
-            "final_position": self.final_position,
-            "goal_distance": self.goal_distance,
-            "uprightness": self.uprightness,
-            "max_height": self.max_height,
-            "diverged": self.diverged,
-            "wall_time_s": self.wall_time,
-            "robust_utility": self.robust_utility,
-            "success_rate": self.success_rate,
-            "min_uprightness": self.min_uprightness,
-            "end_speed": self.end_speed,
-            "body_contact_time_s": self.body_contact_time,
-            "restarts": self.restarts,
-            "refinement": self.refinement,
-            "check": self.check,
-            "retime": self.retime,
+            _JSON_NAMES.get(f.name, f.name): getattr(self, f.name)
+            for f in dataclasses.fields(self)
+            if f.name not in _ARRAYS
         }
 
     def to_json(self) -> dict[str, Any]:
@@ -102,30 +87,12 @@ class StageResult:
     @classmethod
     def from_json(cls, d: dict[str, Any]) -> StageResult:
         """The inverse of :meth:`to_json`; fields added since read their defaults from older files."""
-        return cls(
-            index=d["index"],
-            env=d["env"],
-            generations=d["generations"],
-            best_utility=d["best_utility"],
-            success=d["success"],
-            **{name: np.asarray(d[name], np.float32) for name in _ARRAYS},
-            initial_utility=d["initial_utility"],
-            final_position=d["final_position"],
-            goal_distance=d["goal_distance"],
-            uprightness=d["uprightness"],
-            max_height=d["max_height"],
-            diverged=d["diverged"],
-            wall_time=d["wall_time_s"],
-            robust_utility=d.get("robust_utility"),
-            success_rate=d.get("success_rate"),
-            min_uprightness=d.get("min_uprightness"),
-            end_speed=d.get("end_speed"),
-            body_contact_time=d.get("body_contact_time_s"),
-            restarts=d.get("restarts", 0),
-            refinement=d.get("refinement"),
-            check=d.get("check"),
-            retime=d.get("retime"),
-        )
+        kwargs = {}
+        for f in dataclasses.fields(cls):
+            key = _JSON_NAMES.get(f.name, f.name)
+            if key in d:
+                kwargs[f.name] = np.asarray(d[key], np.float32) if f.name in _ARRAYS else d[key]
+        return cls(**kwargs)
 
 
 @dataclasses.dataclass

@@ -377,3 +377,46 @@ def test_ctrl_c_wrapped_by_xla_is_a_keyboard_interrupt(tiny_task, monkeypatch):
     monkeypatch.setattr(search_lib, "Search", search_raising("INTERNAL: out of memory"))
     with pytest.raises(cur.jax.errors.JaxRuntimeError, match="out of memory"):
         mc.run_curriculum(tiny_task, mc.CurriculumConfig(**TINY))
+
+
+def test_stage_result_json_round_trip_and_older_records():
+    arrays = {
+        "best_knots": np.arange(6, dtype=np.float32).reshape(3, 2),
+        "initial_knots": np.zeros((3, 2), np.float32),
+        "best_per_generation": np.asarray([-3.0, -2.5], np.float32),
+        "mean_per_generation": np.asarray([-4.0, -3.5], np.float32),
+        "sigma_per_generation": np.asarray([0.1, 0.09], np.float32),
+    }
+    s = mc.StageResult(
+        index=2,
+        env={"box_height": 0.1},
+        generations=2,
+        best_utility=-2.5,
+        success=True,
+        initial_utility=-3.0,
+        final_position=[1.0, 0.0, 0.5],
+        goal_distance=0.1,
+        uprightness=0.99,
+        max_height=0.7,
+        diverged=False,
+        wall_time=1.5,
+        end_speed=0.3,
+        body_contact_time=0.02,
+        restarts=1,
+        retime={"shift": None},
+        **arrays,
+    )
+    summary = s.summary()
+    assert summary["wall_time_s"] == 1.5 and summary["body_contact_time_s"] == 0.02
+    assert not set(arrays) & set(summary) and "wall_time" not in summary
+    back = mc.StageResult.from_json(json.loads(json.dumps(s.to_json())))
+    for f in dataclasses.fields(s):
+        a, b = getattr(s, f.name), getattr(back, f.name)
+        if f.name in arrays:
+            np.testing.assert_array_equal(a, b)
+        else:
+            assert a == b, f.name
+    # A record written before the optional fields existed reads their defaults.
+    old = {k: v for k, v in s.to_json().items() if k not in ("restarts", "retime", "body_contact_time_s")}
+    older = mc.StageResult.from_json(old)
+    assert (older.restarts, older.retime, older.body_contact_time) == (0, None, None)
