@@ -97,7 +97,9 @@ def build_parser(task_name: str, description: str) -> argparse.ArgumentParser:
     p.add_argument("--strategy", default="CMA_ES", help="CMA_ES, Sep_CMA_ES or SNES")
     p.add_argument("--num-points", type=int, help="RBF target points N per action dimension")
     p.add_argument(
-        "--checkpoint-every", type=int, help="generations between checkpoints (default: per stage)"
+        "--checkpoint-every",
+        type=int,
+        help="generations between checkpoints (default: per stage, or 10 with --stop-when-solved)",
     )
     p.add_argument(
         "--position-weight", type=float, help="utility weight of the torso position error (paper preset 1)"
@@ -185,7 +187,8 @@ def build_parser(task_name: str, description: str) -> argparse.ArgumentParser:
     p.add_argument(
         "--stop-when-solved",
         action="store_true",
-        help="end a stage at the first checkpoint where its best member succeeds (time to solve)",
+        help="end a stage at the first checkpoint where its best member succeeds (time to solve); "
+        "without --checkpoint-every, looked at every 10 generations",
     )
     p.add_argument(
         "--restart-patience",

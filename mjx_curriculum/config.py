@@ -20,7 +20,14 @@ from mjx_curriculum import refine as refine_lib
 from mjx_curriculum import robust as robust_lib
 from mjx_curriculum.tasks import EnvParams, Task
 
-__all__ = ["ENV_FIELDS", "STRATEGIES", "CurriculumConfig", "EnvAxis", "default_population"]
+__all__ = [
+    "ENV_FIELDS",
+    "SOLVED_CHECK_EVERY",
+    "STRATEGIES",
+    "CurriculumConfig",
+    "EnvAxis",
+    "default_population",
+]
 
 STRATEGIES: dict[str, type] = {
     "CMA_ES": ea.CMA_ES,
@@ -29,6 +36,11 @@ STRATEGIES: dict[str, type] = {
 }
 
 ENV_FIELDS = tuple(f.name for f in dataclasses.fields(EnvParams))
+
+
+# Without checkpoint_every, how often stop_when_solved looks at the stage's best: one look (a
+# single rollout) per 10 generations costs little beside the 10 generations' rollouts.
+SOLVED_CHECK_EVERY = 10
 
 
 def default_population(num_dims: int) -> int:
@@ -86,7 +98,8 @@ class CurriculumConfig:
       keep_covariance: start each stage with the previous stage's covariance
         (CMA-ES family only) instead of the identity.
       checkpoint_every: generations between checkpoints (and the length of the
-        compiled chunk); default K (one chunk per stage).
+        compiled chunk); default K (one chunk per stage), or
+        ``SOLVED_CHECK_EVERY`` (10) with ``stop_when_solved``.
       stop_when_solved: end a stage at the first chunk boundary (every
         ``checkpoint_every`` generations) where its best member is a success,
         instead of running all K generations; the baseline likewise stops once
@@ -226,6 +239,12 @@ class CurriculumConfig:
             task.check_env(env)
             envs.append(env)
         return envs
+
+    def chunk(self, generations: int) -> int:
+        """Generations per compiled chunk of a stage of ``generations``: checkpoints and the
+        ``stop_when_solved`` check fall between chunks."""
+        default = SOLVED_CHECK_EVERY if self.stop_when_solved else generations
+        return min(self.checkpoint_every or default, generations)
 
     def resolved_population(self, task: Task) -> int:
         return self.population or default_population(self.num_points * task.action_dim)

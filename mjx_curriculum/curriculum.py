@@ -79,7 +79,7 @@ def _run(
         task, config.num_points, config.backend, options=config.fitness_options, mesh=mesh
     )
     search = search_lib.Search(task, config, fitness, run, generations)
-    chunk = min(config.checkpoint_every or generations, generations)
+    chunk = config.chunk(generations)
     config_dict = dict(config.to_dict(), run=run, task=task.name)
     if math.isfinite(task.max_body_contact):  # part of the success test, which ends stages early
         config_dict["max_body_contact"] = task.max_body_contact

@@ -15,6 +15,7 @@ import pytest
 import mjx_curriculum as mc
 from mjx_curriculum import curriculum as cur
 from mjx_curriculum import search as search_lib
+from mjx_curriculum.config import SOLVED_CHECK_EVERY
 
 TINY = dict(heights=(0.0, 0.05, 0.1), generations=3, population=8, backend="native", seed=3)
 
@@ -292,6 +293,14 @@ def test_stop_when_solved(tiny_task):
     # Off (the default), every stage runs its K generations.
     full = mc.run_curriculum(easy, mc.CurriculumConfig(**config))
     assert [s.generations for s in full.stages] == [6, 6, 6]
+    # Without checkpoint_every the best is looked at every SOLVED_CHECK_EVERY generations, not
+    # only at the end of the stage (which would make the option do nothing).
+    assert SOLVED_CHECK_EVERY == 10
+    unchunked = dict(TINY, heights=(0.0, 0.05), generations=25)
+    early = mc.run_curriculum(easy, mc.CurriculumConfig(**unchunked, stop_when_solved=True))
+    assert [s.generations for s in early.stages] == [10, 10]
+    assert mc.CurriculumConfig(**unchunked).chunk(25) == 25
+    assert mc.CurriculumConfig(**unchunked, stop_when_solved=True).chunk(5) == 5
 
 
 def test_initial_knots_start_stage_zero(tiny_task, tmp_path):
