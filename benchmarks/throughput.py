@@ -2,7 +2,10 @@
 
     python -m benchmarks.throughput                         # defaults for this machine
     python -m benchmarks.throughput --tasks laikago_jump --populations 64 256 1024 \\
-        --backends mjx native --out benchmarks/results/throughput_h100.json
+        --backends mjx mjx-warp native --out benchmarks/results/throughput_h100.json
+
+Backends: ``mjx`` (MJX's JAX implementation), ``mjx-warp`` (the MJX backend with
+``mjx_impl="warp"``: MuJoCo Warp's kernels; needs warp-lang) and ``native``.
 
 For every (task, backend, population): compile time apart from the run (AOT
 ``lower().compile()``), one warm-up call, then the median of ``--repeats``
@@ -27,7 +30,7 @@ import jax
 import jax.numpy as jnp
 
 import mjx_curriculum as mc
-from mjx_curriculum import _native, sharding
+from mjx_curriculum import _native, _warp, sharding
 
 
 def machine_info() -> dict:
@@ -80,7 +83,10 @@ def measure(
     mesh = None
     if backend == "mjx" and devices is not None:
         mesh = sharding.population_mesh(jax.devices()[:devices])
-    fitness = mc.make_fitness(task, num_points, backend, mesh=mesh)
+    label, impl = backend, "jax"
+    if backend == "mjx-warp":
+        backend, impl = "mjx", "warp"
+    fitness = mc.make_fitness(task, num_points, backend, mesh=mesh, mjx_impl=impl)
     key = jax.random.PRNGKey(population)
     knots = 0.2 * jax.random.normal(key, (population, *fitness.knot_shape))
     env = jnp.float32(height)
@@ -98,7 +104,7 @@ def measure(
     steps = population * task.num_steps * task.n_substeps
     return {
         "task": task.name,
-        "backend": fitness.backend,
+        "backend": label,
         "population": population,
         "num_steps": task.num_steps * task.n_substeps,
         "steps_per_s": steps / seconds,
@@ -107,12 +113,14 @@ def measure(
         "compile_s": compile_s,
         # Device memory, MJX only: this call's own footprint, and the process's high-water mark
         # (which also holds every larger population measured before it).
+        # (Warp's own buffers are allocated outside XLA: only the high-water mark holds them.)
         "peak_bytes": executable_bytes(compiled) if fitness.backend == "mjx" else None,
         "process_peak_bytes": peak_memory() if fitness.backend == "mjx" else None,
         "device_kind": jax.devices()[0].device_kind
         if fitness.backend == "mjx"
         else f"cpu x{_native.num_threads()}",
         "devices": (devices or 1) if fitness.backend == "mjx" else 0,
+        "mjx_impl": impl if fitness.backend == "mjx" else None,
     }
 
 
@@ -181,7 +189,13 @@ def main(argv=None) -> int:
         default=None,
         help="populations for the native backend (default: the same list, capped at 4096)",
     )
-    parser.add_argument("--backends", nargs="+", default=["mjx", "native"], choices=["mjx", "native"])
+    parser.add_argument(
+        "--backends",
+        nargs="+",
+        default=["mjx", "native"],
+        choices=["mjx", "mjx-warp", "native"],
+        help="mjx: MJX's JAX implementation; mjx-warp: MuJoCo Warp (needs warp-lang); native: C MuJoCo",
+    )
     parser.add_argument("--repeats", type=int, default=3, help="timed calls per point (median reported)")
     parser.add_argument("--num-points", type=int, default=20)
     parser.add_argument("--height", type=float, default=0.4, help="box height during the benchmark, m")
@@ -213,8 +227,14 @@ def main(argv=None) -> int:
             file=sys.stderr,
         )
         return 2
+    if "mjx-warp" in args.backends and not _warp.available():
+        print(
+            "error: --backends mjx-warp needs the warp-lang package (pip install 'mjx_curriculum[warp]')",
+            file=sys.stderr,
+        )
+        return 2
     rows = []
-    print(f"{'task':<18} {'backend':<7} {'dev':>3} {'pop':>6} {'steps/s':>12} {'s/gen':>9} {'compile s':>9}")
+    print(f"{'task':<18} {'backend':<8} {'dev':>3} {'pop':>6} {'steps/s':>12} {'s/gen':>9} {'compile s':>9}")
     for task in tasks:
         for backend in args.backends:
             pops = args.populations
@@ -227,7 +247,7 @@ def main(argv=None) -> int:
                     row = measure(task, backend, pop, args.repeats, args.num_points, height, devices)
                     rows.append(row)
                     print(
-                        f"{row['task']:<18} {row['backend']:<7} {row['devices']:>3} {pop:>6} "
+                        f"{row['task']:<18} {row['backend']:<8} {row['devices']:>3} {pop:>6} "
                         f"{row['steps_per_s']:>12.4g} {row['seconds_per_generation']:>9.3f} {row['compile_s']:>9.1f}",
                         flush=True,
                     )

@@ -94,6 +94,12 @@ def build_parser(task_name: str, description: str) -> argparse.ArgumentParser:
         help="auto (default: mjx on a GPU or TPU when a generation has at least "
         f"{AUTO_MJX_MIN_ROLLOUTS} rollouts, else native), mjx or native",
     )
+    p.add_argument(
+        "--mjx-impl",
+        choices=["jax", "warp"],
+        help="the MJX backend's physics: jax (default, MJX's XLA implementation) or warp "
+        "(MuJoCo Warp's CUDA kernels; needs warp-lang: pip install 'mjx_curriculum[warp]')",
+    )
     p.add_argument("--strategy", default="CMA_ES", help="CMA_ES, Sep_CMA_ES or SNES")
     p.add_argument("--num-points", type=int, help="RBF target points N per action dimension")
     p.add_argument(
@@ -297,6 +303,11 @@ def resolve_config(args, task, mc):
         "retime": args.retime if args.retime is not None else preset.get("retime", 0),
         "fitness_options": _fitness_options(args, mc, preset.get("fitness", {}).get(task.name, {})),
     }
+    if fields["fitness_options"].mjx_impl == "warp" and resolved_backend == "mjx":
+        from mjx_curriculum import _warp
+
+        if not _warp.available():
+            _fail("--mjx-impl warp needs the warp-lang package: pip install 'mjx_curriculum[warp]'")
     if fields["sigma_max"] is None and preset.get("cap_at_sigma"):
         fields["sigma_max"] = fields["sigma"]
     if fields["heights"] is not None and args.stages is None:
@@ -349,6 +360,7 @@ def _fitness_options(args, mc, defaults):
         "robust_score": args.robust_score,
         "robust_quantile": args.robust_quantile,
         "sample": args.sample,
+        "mjx_impl": args.mjx_impl,
     }
     fields.update({k: v for k, v in flags.items() if v is not None})
     try:
@@ -524,7 +536,8 @@ def main(task_name: str, description: str, argv=None) -> int:
     print(f"task {task.name}: T = {task.duration} s, {task.num_steps} control steps of {task.control_dt} s")
     if np.isfinite(task.max_body_contact):
         print(f"success test: the torso may touch the box for at most {task.max_body_contact} s")
-    print(f"backend {config.backend} on {jax.devices()[0].device_kind}; preset {saved['preset']}")
+    impl = f" ({config.fitness_options.mjx_impl})" if config.backend == "mjx" else ""
+    print(f"backend {config.backend}{impl} on {jax.devices()[0].device_kind}; preset {saved['preset']}")
     print(f"stages {len(config.resolved_heights(task))} heights {list(config.resolved_heights(task))}")
     print(
         f"generations/stage {config.generations}, population {population}, sigma {config.sigma}, "

@@ -1,8 +1,9 @@
 """``mujoco.mjx``, imported without its notice about the optional Warp implementation.
 
 MJX prints "Failed to import warp: ..." (and the same for mujoco_warp) to stdout when it is
-imported without the ``warp-lang`` package. This project runs MJX's JAX implementation only, so
-on every command's first lines that notice is noise; anything else MJX prints is passed on.
+imported without the ``warp-lang`` package. Warp is optional here (``FitnessOptions.mjx_impl``,
+``mjx_curriculum._warp`` says when it is missing), so on every command's first lines that notice is
+noise; anything else MJX prints is passed on.
 """
 
 import contextlib

@@ -95,6 +95,7 @@ def _run(
             k: v
             for k, v in searched["fitness_options"].items()
             if not (k in ("speed_penalty", "contact_penalty") and v == 0)
+            and not (k == "mjx_impl" and v == "jax")
         }
         checkpointer = ckpt_lib.Checkpointer(Path(checkpoint_dir), ckpt_lib.fingerprint(searched))
     checker = None

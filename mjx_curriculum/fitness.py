@@ -29,7 +29,7 @@ import jax.numpy as jnp
 import numpy as np
 from jax.sharding import Mesh
 
-from mjx_curriculum import _native, rbf, robust, sharding
+from mjx_curriculum import _native, _warp, rbf, robust, sharding
 from mjx_curriculum import tasks as tasks_lib
 from mjx_curriculum._mjx import mjx
 from mjx_curriculum.tasks import EnvParams, Task
@@ -48,6 +48,7 @@ __all__ = [
 COST_CAP = 1.0e4
 DIVERGED_UTILITY = -1.0e10
 BACKENDS = ("auto", "mjx", "native")
+MJX_IMPLS = ("jax", "warp")
 
 
 @dataclasses.dataclass(frozen=True)
@@ -105,6 +106,13 @@ class FitnessOptions:
         this many control steps (truncated backpropagation through time, for
         ``jax.grad`` over long contact-rich episodes); values are unchanged.
         Default none (the whole episode). See ``mjx_curriculum.refine``.
+      mjx_impl: which implementation runs the MJX backend: ``"jax"`` (default,
+        MJX's XLA physics; differentiable, shardable over devices) or ``"warp"``
+        (MuJoCo Warp's CUDA kernels; on one device, no gradient; needs
+        ``warp-lang``: the ``warp`` extra). Warp's contact buffer is sized for
+        the population times ``episodes``: put every rollout on the population
+        axis rather than in a ``vmap`` of your own around the fitness, or Warp
+        reports a contact overflow. The native backend ignores it.
     """
 
     sample: Literal["knots", "every_step"] = "knots"
@@ -128,6 +136,7 @@ class FitnessOptions:
     robust_score: Literal["mean", "quantile"] = "mean"
     robust_quantile: float = 0.25
     gradient_window: int | None = None
+    mjx_impl: Literal["jax", "warp"] = "jax"
 
     def __post_init__(self):
         if self.sample not in ("knots", "every_step"):
@@ -164,6 +173,10 @@ class FitnessOptions:
             not isinstance(self.gradient_window, int) or self.gradient_window < 1
         ):
             raise ValueError(f"gradient_window must be an integer >= 1 or None, got {self.gradient_window!r}")
+        if self.mjx_impl not in MJX_IMPLS:
+            raise ValueError(f"mjx_impl must be one of {MJX_IMPLS}, got {self.mjx_impl!r}")
+        if self.mjx_impl == "warp" and self.gradient_window is not None:
+            raise ValueError("mjx_impl='warp' has no gradient: gradient_window needs mjx_impl='jax'")
 
 
 class Metrics(NamedTuple):
@@ -249,6 +262,9 @@ class Fitness:
         self.basis = basis
         self.backend = backend
         self.options = options
+        self._warp = backend == "mjx" and options.mjx_impl == "warp"
+        if self._warp:
+            _warp.check_available()
         # Weight of each state 0..num_steps in the sum.
         weights = np.zeros(task.num_steps + 1, np.float32)
         if options.sample == "knots":
@@ -355,8 +371,8 @@ class Fitness:
 
     def _active_mesh(self) -> Mesh | None:
         """The mesh the MJX population is sharded over: the given one, else every device if several."""
-        if self.backend != "mjx":
-            return None  # the native rollout runs on host threads
+        if self.backend != "mjx" or self._warp:
+            return None  # the native rollout runs on host threads; Warp's on one device
         if self.mesh is not None:
             return self.mesh if self.mesh.size > 1 else None
         return sharding.population_mesh() if jax.device_count() > 1 else None
@@ -479,8 +495,15 @@ class Fitness:
 
     def _rollout_mjx(self, ctrl, env, trajectory, stride):
         task = self.task
-        model = tasks_lib.with_env(task.mjx_model, env, task)
-        data0 = mjx.make_data(model).replace(
+        if self._warp:
+            model = tasks_lib.with_env(_warp.model(task.mj_model), env, task)
+            # Contact room for every world of the call: the R episodes are vmapped around this (a
+            # caller's own vmap around the fitness is not counted: Warp would report an overflow).
+            data0 = _warp.data(task.mj_model, ctrl.shape[0] * self.options.episodes)
+        else:
+            model = tasks_lib.with_env(task.mjx_model, env, task)
+            data0 = mjx.make_data(model)
+        data0 = data0.replace(
             qpos=jnp.asarray(task.home_qpos, jnp.float32), ctrl=jnp.asarray(task.home_ctrl, jnp.float32)
         )
         inputs = (
@@ -490,13 +513,24 @@ class Fitness:
         )
         sub = task.n_substeps
         cut_every = self.options.gradient_window
+        edited = None
+        if self._warp:
+            # Warp reads a batched model field at world % its batch size, and flattens any vmap
+            # around this one (the R episodes', a caller's) with the members' into one world index
+            # (outer * pop + member): each member then needs its own copy of the fields env edits.
+            edited = {
+                f: jnp.broadcast_to(getattr(model, f), (ctrl.shape[0], *getattr(model, f).shape))
+                for f in tasks_lib.ENV_MODEL_FIELDS
+            }
 
-        def physics(data):
-            if sub == 1:
-                return mjx.step(model, data)
-            return jax.lax.fori_loop(0, sub, lambda _, d: mjx.step(model, d), data)
+        def member(ctrl_seq, acc0, edited):
+            m = model if edited is None else model.replace(**edited)
 
-        def member(ctrl_seq, acc0):
+            def physics(data):
+                if sub == 1:
+                    return mjx.step(m, data)
+                return jax.lax.fori_loop(0, sub, lambda _, d: mjx.step(m, d), data)
+
             def step(carry, inputs):
                 data, acc = carry
                 u, w, win, i = inputs
@@ -514,7 +548,7 @@ class Fitness:
             return acc, data.qpos, traj
 
         acc0 = jax.tree.map(lambda x: x[0], self._initial_acc(1, env.box_height))
-        acc, final_qpos, traj = jax.vmap(member, in_axes=(0, None))(ctrl, acc0)
+        acc, final_qpos, traj = jax.vmap(member, in_axes=(0, None, 0))(ctrl, acc0, edited)
         if trajectory:
             traj = self._with_initial(traj, stride)
         return acc, final_qpos, traj
@@ -593,7 +627,8 @@ def make_fitness(
     Args:
       task: a :class:`~mjx_curriculum.tasks.Task` or its registry name.
       num_points: N, knots per action dimension.
-      backend: ``"mjx"`` (jitted, vmapped MJX; differentiable), ``"native"``
+      backend: ``"mjx"`` (jitted, vmapped MJX; differentiable with its JAX
+        implementation, ``options.mjx_impl``), ``"native"``
         (MuJoCo's multi-threaded C rollout via ``jax.pure_callback``) or
         ``"auto"`` (MJX on a GPU/TPU, native on a CPU-only host). The chosen one
         is ``fitness.backend``.

@@ -156,7 +156,10 @@ def make_refiner(
     if not robust.is_nominal(options):
         raise ValueError("refinement supports the nominal fitness only (episodes=1, no noise)")
     if surrogate is None:
-        surrogate_options = dataclasses.replace(options, gradient_window=config.gradient_window)
+        # The gradient comes from MJX's JAX implementation (Warp's kernels have none).
+        surrogate_options = dataclasses.replace(
+            options, gradient_window=config.gradient_window, mjx_impl="jax"
+        )
         if config.mode == "reverse":
             surrogate_options = dataclasses.replace(surrogate_options, iterations=1)
         surrogate = fitness_lib.make_fitness(task, num_points, "mjx", options=surrogate_options)

@@ -435,6 +435,19 @@ def with_box_height(model: mjx.Model, height: jax.Array | float, task: Task | No
     )
 
 
+# The model fields that `with_env` edits (and nothing else).
+ENV_MODEL_FIELDS = (
+    "geom_size",
+    "geom_pos",
+    "geom_rbound",
+    "geom_aabb",
+    "geom_friction",
+    "actuator_forcerange",
+    "body_mass",
+    "body_inertia",
+)
+
+
 def with_env(model: mjx.Model, env: EnvParams | float, task: Task) -> mjx.Model:
     """The model with every field of ``env`` applied (absolute, from the task's base values)."""
     env = EnvParams.of(env)

@@ -40,6 +40,19 @@ def test_throughput_tiny(tmp_path):
     assert out.with_suffix(".png").is_file()
 
 
+def test_throughput_tiny_warp(tmp_path, capsys):
+    from mjx_curriculum import _warp
+
+    args = ["--tasks", "half_cheetah_jump", "--populations", "2", "--backends", "mjx-warp"]
+    args += ["--duration", "0.02", "--repeats", "1", "--out", str(tmp_path / "w.json")]
+    if not _warp.available():
+        assert throughput.main(args) == 2 and "warp-lang" in capsys.readouterr().err
+        return
+    assert throughput.main(args) == 0
+    row = json.loads((tmp_path / "w.json").read_text())["rows"][0]
+    assert row["backend"] == "mjx-warp" and row["mjx_impl"] == "warp" and row["steps_per_s"] > 0
+
+
 def test_time_to_solve_tiny(tmp_path):
     out = tmp_path / "s.json"
     code = time_to_solve.main(

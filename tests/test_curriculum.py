@@ -429,3 +429,17 @@ def test_stage_result_json_round_trip_and_older_records():
     old = {k: v for k, v in s.to_json().items() if k not in ("restarts", "retime", "body_contact_time_s")}
     older = mc.StageResult.from_json(old)
     assert (older.restarts, older.retime, older.body_contact_time) == (0, None, None)
+
+
+def test_fingerprint_leaves_out_options_at_their_old_defaults(tmp_path, tiny_task, monkeypatch):
+    # Run folders written before an option existed still resume: at its default it is not hashed.
+    seen = []
+    real = mc.checkpoint.fingerprint
+    monkeypatch.setattr(mc.checkpoint, "fingerprint", lambda d: seen.append(d) or real(d))
+    config = mc.CurriculumConfig(**dict(TINY, heights=(0.0,), generations=1))
+    mc.run_curriculum(tiny_task, config, checkpoint_dir=tmp_path / "a")
+    assert not {"mjx_impl", "speed_penalty", "contact_penalty"} & set(seen[-1]["fitness_options"])
+    assert "retime" not in seen[-1]
+    warp = dataclasses.replace(config, fitness_options=mc.FitnessOptions(mjx_impl="warp"))
+    mc.run_curriculum(tiny_task, warp, checkpoint_dir=tmp_path / "b")
+    assert seen[-1]["fitness_options"]["mjx_impl"] == "warp"

@@ -106,6 +106,7 @@ def test_cheetah_command_runs(tmp_path):
         (["--retime", "-1"], "retime"),
         (["--retime", "19"], "retime must be at most"),
         (["--speed-penalty", "-2"], "speed_penalty"),
+        (["--mjx-impl", "cuda"], "invalid choice"),
     ],
 )
 def test_bad_input_exits_2_with_one_line(tmp_path, capsys, extra, message):
@@ -206,6 +207,25 @@ def test_auto_backend_follows_the_generation_width(monkeypatch, flags, on_gpu):
     monkeypatch.setattr(mc, "default_backend", lambda: "native")  # a CPU host
     assert _cli.resolve_config(parse(flags), task, mc).backend == "native"
     assert _cli.resolve_config(parse([*flags, "--backend", "mjx"]), task, mc).backend == "mjx"
+
+
+def test_mjx_impl_flag(monkeypatch, capsys):
+    import mjx_curriculum as mc
+    from mjx_curriculum import _warp
+
+    parse = _cli.build_parser("laikago_jump", "t").parse_args
+    task = mc.tasks.get("laikago_jump")
+    monkeypatch.setattr(_warp, "available", lambda: True)
+    config = _cli.resolve_config(parse(["--backend", "mjx", "--mjx-impl", "warp"]), task, mc)
+    assert config.fitness_options.mjx_impl == "warp"
+    assert _cli.resolve_config(parse(["--backend", "mjx"]), task, mc).fitness_options.mjx_impl == "jax"
+    monkeypatch.setattr(_warp, "available", lambda: False)
+    # The native backend never runs Warp; MJX with Warp missing is one clear line.
+    assert _cli.resolve_config(parse(["--backend", "native", "--mjx-impl", "warp"]), task, mc)
+    with pytest.raises(SystemExit) as exc:
+        _cli.resolve_config(parse(["--backend", "mjx", "--mjx-impl", "warp"]), task, mc)
+    err = capsys.readouterr().err.strip()
+    assert exc.value.code == 2 and "warp-lang" in err and len(err.splitlines()) == 1
 
 
 def test_init_from_run_folder_and_npz(run_folder, tmp_path, capsys):

@@ -1,0 +1,147 @@
+"""MJX's Warp implementation (``FitnessOptions(mjx_impl="warp")``) against C MuJoCo and MJX's JAX one.
+
+Warp runs its kernels on the CPU too, slowly: these tests keep to a few members and 0.4 s.
+"""
+
+import dataclasses
+import functools
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+import mjx_curriculum as mc
+from mjx_curriculum import _native, _warp
+
+needs_warp = pytest.mark.skipif(not _warp.available(), reason="warp-lang is not installed")
+
+QPOS_TOL = 2e-3  # m or rad: float32 against float64 over 0.4 s of calm controls, as for MJX's JAX one
+
+
+def calm_knots(key, pop, task):
+    return 0.15 * jax.random.normal(key, (pop, 20, task.action_dim))
+
+
+@pytest.fixture(scope="module")
+def warp_laikago(short_laikago):
+    fitness = mc.make_fitness(short_laikago, 20, "mjx", mjx_impl="warp")
+    return fitness, jax.jit(functools.partial(fitness.metrics, trajectory=True))
+
+
+@needs_warp
+@pytest.mark.parametrize("name", ["short_laikago", "short_cheetah"])
+def test_warp_matches_c_mujoco_step_by_step(name, request):
+    task = request.getfixturevalue(name)
+    fitness = mc.make_fitness(task, 20, "mjx", mjx_impl="warp")
+    knots = calm_knots(jax.random.PRNGKey(1), 2, task)
+    m = jax.jit(functools.partial(fitness.metrics, trajectory=True))(knots, 0.2)
+    ctrl = np.asarray(task.action_to_ctrl(mc.decode(fitness.basis, knots)))
+    for i in range(2):
+        err = np.max(
+            np.abs(
+                np.asarray(m.trajectory[i])
+                - _native.mj_step_qpos(task, ctrl[i], env=mc.EnvParams(box_height=0.2))
+            )
+        )
+        assert err < QPOS_TOL, err
+
+
+@needs_warp
+def test_warp_reads_the_environment(warp_laikago, short_laikago):
+    # Model fields edited inside the trace reach Warp's kernels: motors at a millionth of their
+    # torque let the robot sink, as they do in C MuJoCo.
+    _, metrics = warp_laikago
+    ctrl = np.tile(short_laikago.home_ctrl, (short_laikago.num_steps, 1))
+    weak_env = mc.EnvParams(box_height=0.1, force_scale=1e-6)
+    weak = metrics(jnp.zeros((1, 20, 6)), weak_env)
+    ref = _native.mj_step_qpos(short_laikago, ctrl, env=weak_env)
+    assert float(weak.trajectory[0, -1, 2]) < 0.4
+    np.testing.assert_allclose(np.asarray(weak.trajectory[0]), ref, atol=QPOS_TOL)
+
+
+@needs_warp
+def test_warp_matches_jax_impl_utility(warp_laikago, mjx_fitness):
+    knots = calm_knots(jax.random.PRNGKey(2), 3, warp_laikago[0].task)
+    a, b = warp_laikago[1](knots, 0.3), mjx_fitness[1](knots, 0.3)
+    np.testing.assert_allclose(a.utility, b.utility, rtol=1e-3)
+    np.testing.assert_array_equal(a.success, b.success)
+
+
+@needs_warp
+def test_warp_under_a_vmap_over_environments(warp_laikago):
+    # Each environment of a caller's vmap reaches its own members (Warp numbers the worlds across
+    # both vmaps; each member carries its own copy of the edited model fields).
+    fitness, _ = warp_laikago
+    knots = calm_knots(jax.random.PRNGKey(6), 2, fitness.task)
+    envs = mc.EnvParams(
+        box_height=jnp.array([0.1, 0.1]),
+        friction_scale=jnp.ones(2),
+        force_scale=jnp.ones(2),
+        mass_scale=jnp.array([1.0, 1.5]),
+    )
+    both = jax.jit(jax.vmap(lambda e: fitness.metrics(knots, e).utility))(envs)
+    assert float(jnp.max(jnp.abs(both[0] - both[1]))) > 3e-3
+    for r in range(2):
+        env = jax.tree.map(lambda x, r=r: x[r], envs)
+        np.testing.assert_allclose(both[r], jax.jit(fitness.metrics)(knots, env).utility, rtol=1e-5)
+
+
+@needs_warp
+def test_warp_one_compile_across_environments(warp_laikago, count_compiles):
+    _, metrics = warp_laikago
+    knots = calm_knots(jax.random.PRNGKey(3), 2, warp_laikago[0].task)
+    envs = [
+        mc.EnvParams(box_height=jnp.float32(h), friction_scale=jnp.float32(f))
+        for h, f in ((0.0, 1.0), (0.2, 0.7), (0.4, 1.2))
+    ]
+    jax.block_until_ready(metrics(knots, envs[0]))
+    with count_compiles() as counter:
+        for env in envs[1:]:
+            jax.block_until_ready(metrics(knots, env).final_qpos)
+    assert counter.count == 0
+
+
+@needs_warp
+def test_warp_perturbed_episodes_are_each_episode(short_laikago):
+    # R episodes vmapped over R models in one call give what R separate nominal calls give.
+    fitness = mc.make_fitness(short_laikago, 20, "mjx", mjx_impl="warp", episodes=2, mass_noise=0.5)
+    nominal = dataclasses.replace(fitness.options, episodes=1, mass_noise=0.0)
+    single = jax.jit(mc.make_fitness(short_laikago, 20, "mjx", options=nominal).metrics)
+    knots = calm_knots(jax.random.PRNGKey(4), 2, short_laikago)
+    ep = jax.jit(fitness.episode_metrics)(knots, 0.1, jax.random.PRNGKey(5))
+    assert float(jnp.abs(ep.envs.mass_scale[0] - ep.envs.mass_scale[1])) > 0.01
+    # The two episodes' outcomes differ by far more than the tolerance: each must match its own.
+    assert float(jnp.max(jnp.abs(ep.utility[0] - ep.utility[1]))) > 3e-3
+    for r in range(2):
+        env = jax.tree.map(lambda x, r=r: x[r], ep.envs)
+        np.testing.assert_allclose(ep.utility[r], single(knots, env).utility, rtol=1e-5)
+
+
+def test_env_model_fields_are_what_with_env_edits(short_laikago):
+    # The Warp path copies these fields per member under the episodes' vmap: none may be missing.
+    base = short_laikago.mjx_model
+    env = mc.EnvParams(box_height=0.3, friction_scale=0.5, force_scale=0.5, mass_scale=1.5)
+    edited = mc.tasks.with_env(base, env, short_laikago)
+    changed = {
+        f.name
+        for f in base.fields()
+        if f.name not in ("opt", "stat", "_impl")
+        and not np.array_equal(np.asarray(getattr(base, f.name)), np.asarray(getattr(edited, f.name)))
+    }
+    assert changed == set(mc.tasks.ENV_MODEL_FIELDS)
+
+
+def test_warp_options_refused():
+    with pytest.raises(ValueError, match="mjx_impl must be one of"):
+        mc.FitnessOptions(mjx_impl="cuda")
+    with pytest.raises(ValueError, match="no gradient"):
+        mc.FitnessOptions(mjx_impl="warp", gradient_window=10)
+
+
+def test_missing_warp_is_one_clear_error(short_laikago, monkeypatch):
+    monkeypatch.setattr(_warp, "available", lambda: False)
+    with pytest.raises(ImportError, match="pip install 'mjx_curriculum\\[warp\\]'"):
+        mc.make_fitness(short_laikago, 20, "mjx", mjx_impl="warp")
+    # The native backend never needs it.
+    assert mc.make_fitness(short_laikago, 20, "native", mjx_impl="warp").backend == "native"
