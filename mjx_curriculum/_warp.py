@@ -2,7 +2,7 @@
 
 MuJoCo Warp runs each physics stage as a CUDA kernel over every world at once, where MJX's JAX
 implementation runs it as XLA ops. Selected by ``FitnessOptions(mjx_impl="warp")``; needs the
-``warp-lang`` package (the ``warp`` extra). Two things differ from the JAX implementation:
+``warp-lang`` package (the ``warp`` extra). What differs from the JAX implementation:
 
 - Warp allocates its contact and constraint buffers once, for all worlds: a population's data
   holds ``batch`` times the contacts one world can have. The capacities here are the JAX
