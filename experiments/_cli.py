@@ -12,7 +12,9 @@ import dataclasses
 import datetime
 import json
 import os
+import signal
 import sys
+import threading
 import time
 from pathlib import Path
 
@@ -39,6 +41,9 @@ PRESETS = {
         # orientation weight keeps it upright, a quarter of the joint weight lets it fold its legs over
         # the box, the final-state weight moves it toward the goal at all, the settle weight asks it to
         # stand there for the last 0.5 s, and the tilt penalty rules out somersaults.
+        # The speed penalty asks for a settled landing, the contact penalty and the 0.1 s limit on the
+        # trunk touching the box rule out lying on it and sliding off, and retimed stage starts and
+        # restarts on stagnation are what carried the Laikago from 0.35 to 0.40 m (docs/RESULTS.md).
         "fitness": {
             "laikago_jump": {
                 "orientation_weight": 2.0,
@@ -46,9 +51,12 @@ PRESETS = {
                 "final_weight": 10.0,
                 "settle_weight": 20.0,
                 "tilt_penalty": 100.0,
+                "speed_penalty": 10.0,
+                "contact_penalty": 10.0,
             },
             "half_cheetah_jump": {"settle_weight": 20.0},
         },
+        "task": {"laikago_jump": {"retime": 5, "restart_patience": 50, "max_body_contact": 0.1}},
     },
     # A real but small run, every stage attempted: about 3 minutes on a 2-core CPU (native backend).
     "quick": {
@@ -78,8 +86,9 @@ def build_parser(task_name: str, description: str) -> argparse.ArgumentParser:
         "--preset",
         default="fast",
         help="paper, fast (default) or quick; flags below override it. fast also sets sigma 0.1 and "
-        "utility options per task (Laikago: orientation 2, joints 0.25, final +10, settle +20, tilt "
-        "penalty 100; cheetah: settle +20); paper and quick keep the paper's utility",
+        "options per task (Laikago: orientation 2, joints 0.25, final +10, settle +20, tilt penalty "
+        "100, speed penalty 10, contact penalty 10, max body contact 0.1 s, retime 5, restart "
+        "patience 50; cheetah: settle +20); paper and quick keep the paper's utility",
     )
     p.add_argument("--stages", type=int, help="number of curriculum stages M")
     p.add_argument("--heights", type=float, nargs="+", help="box height per stage, m (non-decreasing)")
@@ -200,14 +209,16 @@ def build_parser(task_name: str, description: str) -> argparse.ArgumentParser:
         "--restart-patience",
         type=int,
         help="restart the search at the stage's best member after this many generations without "
-        "improvement (step size back to --restart-sigma, fresh covariance); the budget is unchanged",
+        "improvement (step size back to --restart-sigma, fresh covariance); the budget is unchanged; "
+        "0 is off (the default, except the Laikago's fast preset: 50)",
     )
     p.add_argument("--restart-sigma", type=float, help="step size of a restart (default --sigma)")
     p.add_argument(
         "--retime",
         type=int,
         help="start each stage at the best of its warm start and the warm start run 1 to RETIME knot "
-        "intervals earlier or later, evaluated in one batch (0, the default, is off; docs/fitness.md)",
+        "intervals earlier or later, evaluated in one batch (0 is off: the default, except the "
+        "Laikago's fast preset: 5; docs/fitness.md)",
     )
     p.add_argument(
         "--refine-steps",
@@ -236,7 +247,8 @@ def build_parser(task_name: str, description: str) -> argparse.ArgumentParser:
         "--max-body-contact",
         type=float,
         help="the success test also asks that the torso (not the legs) touch the box for at most this "
-        "many seconds in all (default: not tested); e.g. 0.1 tells a jump from a crawl over the box",
+        "many seconds in all; e.g. 0.1 tells a jump from a crawl over the box (default: not tested, "
+        "except the Laikago's fast preset: 0.1; inf turns it off)",
     )
     p.add_argument("--duration", type=float, help=argparse.SUPPRESS)  # tests only: shorter episodes
     p.add_argument("--out", type=Path, help="run folder (default runs/<task>-<timestamp>/)")
@@ -269,6 +281,31 @@ def _auto_backend(args, task, mc) -> str:
     return "mjx" if population * (args.episodes or 1) >= AUTO_MJX_MIN_ROLLOUTS else "native"
 
 
+def _task_preset(preset: str, task_name: str) -> dict:
+    """The preset's options for one task (stage starts, restarts, the success test's contact limit)."""
+    return PRESETS.get(preset, {}).get("task", {}).get(task_name, {})
+
+
+def resolve_task(args, task):
+    """The task with the flags' (or the preset's) episode length and success-test contact limit.
+
+    Sets ``args.max_body_contact`` to the value used (``None``: not tested), which the run folder
+    records. A resumed run takes the limit from its folder instead.
+    """
+    if args.duration is not None:
+        task = dataclasses.replace(task, duration=args.duration)
+    if args.max_body_contact is None and not args.resume:
+        args.max_body_contact = _task_preset(args.preset, task.name).get("max_body_contact")
+    if args.max_body_contact == float("inf"):  # the test switched off
+        args.max_body_contact = None
+    if args.max_body_contact is not None:
+        try:
+            task = dataclasses.replace(task, max_body_contact=args.max_body_contact)
+        except ValueError as e:
+            _fail(str(e))
+    return task
+
+
 def resolve_config(args, task, mc):
     if args.preset not in PRESETS:
         _fail(f"unknown preset {args.preset!r}; valid presets: {', '.join(PRESETS)}")
@@ -280,6 +317,7 @@ def resolve_config(args, task, mc):
     preset.update(preset.pop(resolved_backend, {}))
     preset.pop("mjx", None)
     preset.pop("native", None)
+    task_preset = _task_preset(args.preset, task.name)
     fields = {
         "stages": args.stages if args.stages is not None else preset.get("stages"),
         "heights": tuple(args.heights) if args.heights else None,
@@ -298,9 +336,11 @@ def resolve_config(args, task, mc):
         else preset.get("checkpoint_every"),
         "refine": _refine_config(args, mc),
         "check": _check_config(args, mc),
-        "restart_patience": args.restart_patience,
+        "restart_patience": (args.restart_patience or None)
+        if args.restart_patience is not None
+        else task_preset.get("restart_patience"),
         "restart_sigma": args.restart_sigma,
-        "retime": args.retime if args.retime is not None else preset.get("retime", 0),
+        "retime": args.retime if args.retime is not None else task_preset.get("retime", 0),
         "fitness_options": _fitness_options(args, mc, preset.get("fitness", {}).get(task.name, {})),
     }
     if fields["fitness_options"].mjx_impl == "warp" and resolved_backend == "mjx":
@@ -488,6 +528,18 @@ def _media(out: Path, name: str, result, fitness, task, mc) -> list[str]:
     return [f"{tag}.gif", f"{tag}_filmstrip.png"]
 
 
+def _stop_on_sigterm():
+    """Treat SIGTERM (a scheduler's or ``timeout``'s stop) as Ctrl-C; returns the undo."""
+    if threading.current_thread() is not threading.main_thread():
+        return lambda: None  # signal handlers can only be set from the main thread
+
+    def interrupt(signum, frame):
+        raise KeyboardInterrupt
+
+    previous = signal.signal(signal.SIGTERM, interrupt)
+    return lambda: signal.signal(signal.SIGTERM, previous)
+
+
 def main(task_name: str, description: str, argv=None) -> int:
     parser = build_parser(task_name, description)
     args = parser.parse_args(argv)
@@ -496,14 +548,7 @@ def main(task_name: str, description: str, argv=None) -> int:
     import mjx_curriculum as mc
     from mjx_curriculum import report
 
-    task = mc.tasks.get(task_name)
-    if args.duration is not None:
-        task = dataclasses.replace(task, duration=args.duration)
-    if args.max_body_contact is not None:
-        try:
-            task = dataclasses.replace(task, max_body_contact=args.max_body_contact)
-        except ValueError as e:
-            _fail(str(e))
+    task = resolve_task(args, mc.tasks.get(task_name))
     out = _prepare_out(args, task_name)
     if args.resume:
         saved = json.loads((out / "config.json").read_text())
@@ -573,6 +618,7 @@ def main(task_name: str, description: str, argv=None) -> int:
     print(f"output {out}")
     bar = _ProgressBar(population * fo.episodes * task.num_steps * task.n_substeps)
     curriculum = baseline = None
+    restore = _stop_on_sigterm()
     try:
         if not args.skip_curriculum:
             curriculum = mc.run_curriculum(
@@ -595,6 +641,8 @@ def main(task_name: str, description: str, argv=None) -> int:
             file=sys.stderr,
         )
         return 130
+    finally:
+        restore()
     report.write_metrics(out, task.name, jax.devices()[0].device_kind, curriculum, baseline)
     runs = " vs ".join(
         n for n, r in (("curriculum", curriculum), ("direct CMA-ES", baseline)) if r is not None

@@ -181,6 +181,65 @@ def test_fast_preset_per_backend_and_task_options():
     assert flagged.fitness_options.orientation_weight == 3.0
     paper = _cli.resolve_config(parse(["--preset", "paper", "--backend", "mjx"]), laikago, mc)
     assert paper.fitness_options == mc.FitnessOptions() and not paper.stop_when_solved
+    assert (paper.retime, paper.restart_patience) == (0, None)
+
+
+def test_fast_preset_laikago_stage_starts_restarts_and_contact_limit():
+    import mjx_curriculum as mc
+
+    parse = _cli.build_parser("laikago_jump", "t").parse_args
+    laikago, cheetah = mc.tasks.get("laikago_jump"), mc.tasks.get("half_cheetah_jump")
+    for backend in ("mjx", "native"):
+        config = _cli.resolve_config(parse(["--backend", backend]), laikago, mc)
+        assert (config.retime, config.restart_patience) == (5, 50)
+        fo = config.fitness_options
+        assert (fo.speed_penalty, fo.contact_penalty) == (10.0, 10.0)
+    plain = _cli.resolve_config(parse(["--backend", "native"]), cheetah, mc)
+    assert (plain.retime, plain.restart_patience) == (0, None)
+    assert (plain.fitness_options.speed_penalty, plain.fitness_options.contact_penalty) == (0.0, 0.0)
+    # 0 switches the preset's stage-start retiming and restarts off.
+    off = _cli.resolve_config(parse(["--retime", "0", "--restart-patience", "0"]), laikago, mc)
+    assert (off.retime, off.restart_patience) == (0, None)
+    assert _cli._task_preset("fast", "laikago_jump")["max_body_contact"] == 0.1
+    assert _cli._task_preset("paper", "laikago_jump") == {}
+
+
+@pytest.mark.parametrize(
+    "flags, limit",
+    [
+        ([], 0.1),
+        (["--max-body-contact", "0.3"], 0.3),
+        (["--max-body-contact", "inf"], None),
+        (["--preset", "quick"], None),
+    ],
+)
+def test_fast_preset_laikago_contact_limit_reaches_the_run(tmp_path, flags, limit):
+    out = tmp_path / "run"
+    rc = _cli.main(
+        "laikago_jump",
+        "t",
+        [
+            *flags,
+            "--backend",
+            "native",
+            "--population",
+            "4",
+            "--generations",
+            "1",
+            "--stages",
+            "1",
+            "--duration",
+            "0.04",
+            "--skip-baseline",
+            "--no-video",
+            "--no-check",
+            "--out",
+            str(out),
+        ],
+    )
+    assert rc == 0
+    saved = json.loads((out / "config.json").read_text())
+    assert saved["max_body_contact"] == limit
 
 
 @pytest.mark.parametrize(
@@ -263,3 +322,32 @@ def test_init_from_run_folder_and_npz(run_folder, tmp_path, capsys):
         with pytest.raises(SystemExit) as exc:
             _cli.main("laikago_jump", "test", [*args, "--init-from", bad, "--out", str(tmp_path / "e")])
         assert exc.value.code == 2
+
+
+def test_sigterm_keeps_the_checkpoint_and_resumes(tmp_path):
+    import signal
+    import subprocess
+    import sys
+
+    out = tmp_path / "run"
+    flags = ["--backend", "native", "--population", "4", "--generations", "60", "--stages", "1"]
+    flags += ["--duration", "0.04", "--skip-baseline", "--no-video", "--no-check", "--checkpoint-every", "2"]
+    env = dict(os.environ, PYTHONUNBUFFERED="1")
+    proc = subprocess.Popen(
+        [sys.executable, "-m", "experiments.laikago_jump", *flags, "--out", str(out)],
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+        env=env,
+    )
+    for line in proc.stderr:  # the progress lines: wait until the search runs
+        if line.startswith("[curriculum stage 0] gen"):
+            break
+    proc.send_signal(signal.SIGTERM)
+    _, err = proc.communicate(timeout=120)
+    assert proc.returncode == 130, err
+    assert "--resume" in err and "Traceback" not in err
+    assert any((out / "checkpoints" / "curriculum").iterdir())
+    assert _cli.main("laikago_jump", "t", ["--out", str(out), "--resume"]) == 0
+    metrics = json.loads((out / "metrics.json").read_text())
+    assert metrics["curriculum"]["stages"][0]["generations"] == 60
