@@ -1,28 +1,35 @@
-"""Wall-clock time to solve a curriculum, compilation included, for a few settings.
+"""Wall-clock time to solve a curriculum, compilation included, and success rate over seeds.
 
-    python -m benchmarks.time_to_solve --task laikago_jump --settings 1024x30 2048x20 \\
-        --out benchmarks/results/time_to_solve.json [--baseline] [--seeds 0 1 2]
+    python -m benchmarks.time_to_solve --task half_cheetah_jump --settings 16x150 64x150 \
+        --seeds 0 1 2 --baseline --out benchmarks/results/tts.json --plot tts.png
 
-A setting is ``POPULATIONxGENERATIONS`` (generations per stage). For each
+A setting is ``POPULATIONxGENERATIONS`` (generations per stage). Every other
+option comes from an experiment preset (``--preset``, default ``fast``, as
+``python -m experiments.<task>`` resolves it for the backend; ``--flags`` adds
+that command's flags, e.g. ``--flags "--sigma 0.3 --retime 0"``). For each
 setting and seed the curriculum runs to the target height (or its first failed
 stage); ``--baseline`` also runs direct CMA-ES on the target with the same
-budget. Rows hold solved, failed stage, wall and compile time. The fastest
-setting that solves is the candidate for the ``fast`` preset.
-Checkpoints go under ``--checkpoints`` so an interrupted run resumes.
+budget and population. Rows hold solved, failed stage, wall and compile time;
+the table at the end, and ``--plot``, give the success rate against the
+population. Rows already in ``--out`` are kept and not run again, and
+checkpoints go under ``--checkpoints``, so an interrupted run resumes.
 """
 
 from __future__ import annotations
 
 import argparse
-import dataclasses
 import json
+import os
+import shlex
 import sys
 import time
 from pathlib import Path
 
 import jax
+import mujoco
 
 import mjx_curriculum as mc
+from experiments import _cli
 
 
 def parse_setting(text: str) -> tuple[int, int]:
@@ -45,6 +52,65 @@ def printer(every: int):
     return report
 
 
+def resolve(task_name: str, preset: str, pop: int, gens: int, seed: int, backend: str, flags: list[str]):
+    """The task and config that ``python -m experiments.<task>`` would run for these settings."""
+    argv = ["--preset", preset, "--population", str(pop), "--generations", str(gens)]
+    argv += ["--seed", str(seed), "--backend", backend, *flags]
+    args = _cli.build_parser(task_name, "").parse_args(argv)
+    task = _cli.resolve_task(args, mc.tasks.get(task_name))
+    return task, _cli.resolve_config(args, task, mc)
+
+
+def success_table(rows: list[dict]) -> list[dict]:
+    """Per run and population: seeds run, solved, success rate, median wall time of the solved."""
+    table = []
+    for run in ("curriculum", "baseline"):
+        for pop in sorted({r["population"] for r in rows if r["run"] == run}):
+            these = [r for r in rows if r["run"] == run and r["population"] == pop]
+            solved = [r for r in these if r["solved"]]
+            times = sorted(r["wall_time_s"] for r in solved)
+            table.append(
+                {
+                    "run": run,
+                    "population": pop,
+                    "seeds": len(these),
+                    "solved": len(solved),
+                    "success_rate": len(solved) / len(these),
+                    "median_solved_wall_s": times[len(times) // 2] if times else None,
+                }
+            )
+    return table
+
+
+def plot_success(path: Path, table: list[dict], title: str) -> None:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, ax = plt.subplots(figsize=(5.5, 3.5))
+    for run, style in (("curriculum", "-o"), ("baseline", "--s")):
+        pts = [(t["population"], t["success_rate"], t["seeds"]) for t in table if t["run"] == run]
+        if pts:
+            x, y, n = zip(*pts, strict=True)
+            ax.plot(
+                x,
+                y,
+                style,
+                label=f"{run} ({min(n)}-{max(n)} seeds)" if min(n) != max(n) else f"{run} ({n[0]} seeds)",
+            )
+    ax.set_xscale("log", base=2)
+    ax.set_ylim(-0.05, 1.05)
+    ax.set_xlabel("population")
+    ax.set_ylabel("success rate (target stage solved)")
+    ax.set_title(title, fontsize=9)
+    ax.grid(True, alpha=0.3)
+    ax.legend(fontsize=8)
+    fig.tight_layout()
+    fig.savefig(path, dpi=120)
+    plt.close(fig)
+
+
 def main(argv=None) -> int:
     parser = argparse.ArgumentParser(
         description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
@@ -52,51 +118,39 @@ def main(argv=None) -> int:
     parser.add_argument("--task", default="laikago_jump")
     parser.add_argument("--settings", nargs="+", type=parse_setting, default=[(1024, 30)])
     parser.add_argument("--seeds", nargs="+", type=int, default=[0])
-    parser.add_argument("--sigma", type=float, default=0.3)
-    parser.add_argument("--sigma-max", type=float, default=None, help="cap on the step size (CMA_ES)")
+    parser.add_argument("--preset", default="fast", help="experiment preset for every other option")
+    parser.add_argument("--flags", default="", help="more experiment flags, one string (see --preset)")
     parser.add_argument("--backend", default="auto")
     parser.add_argument("--baseline", action="store_true", help="also run direct search with the same budget")
-    parser.add_argument("--continue-on-failure", action="store_true")
-    parser.add_argument("--heights", nargs="+", type=float, default=None, help="override the curriculum, m")
-    parser.add_argument(
-        "--duration", type=float, default=None, help="override the episode length, s (tiny CI runs)"
-    )
-    parser.add_argument(
-        "--stop-when-solved", action="store_true", help="end each stage once its best member succeeds"
-    )
-    parser.add_argument("--checkpoint-every", type=int, default=None, help="chunk length, generations")
-    parser.add_argument("--orientation-weight", type=float, default=1.0, help="utility weight (default 1)")
     parser.add_argument("--print-every", type=int, default=10)
     parser.add_argument("--checkpoints", type=Path, default=None, help="checkpoint root (resumable)")
     parser.add_argument("--out", type=Path, default=Path("benchmarks/results/time_to_solve.json"))
+    parser.add_argument("--plot", type=Path, default=None, help="success rate against population, PNG")
     args = parser.parse_args(argv)
-    try:
-        task = mc.tasks.get(args.task)
-    except ValueError as e:
-        print(f"error: {e}", file=sys.stderr)
+    if args.task not in mc.tasks.names():
+        print(
+            f"error: unknown task {args.task!r}; valid tasks: {', '.join(mc.tasks.names())}", file=sys.stderr
+        )
         return 2
-    if args.duration is not None:
-        task = dataclasses.replace(task, duration=args.duration)
+    flags = shlex.split(args.flags)
+    try:  # the experiment's own checks: one line and exit 2 on a bad flag or value
+        resolve(args.task, args.preset, *args.settings[0], args.seeds[0], args.backend, flags)
+    except SystemExit as e:
+        return int(e.code or 2)
     rows = []
     if args.out.exists():
         rows = json.loads(args.out.read_text()).get("rows", [])
     done = {(r["run"], r["population"], r["generations"], r["seed"]) for r in rows}
-    machine = {"device_kind": jax.devices()[0].device_kind, "jax": jax.__version__}
+    machine = {
+        "device_kind": jax.devices()[0].device_kind,
+        "cpu_count": os.cpu_count(),
+        "jax": jax.__version__,
+        "mujoco": mujoco.__version__,
+    }
+    options = {"preset": args.preset, "flags": flags, "backend": args.backend}
     for pop, gens in args.settings:
         for seed in args.seeds:
-            config = mc.CurriculumConfig(
-                heights=tuple(args.heights) if args.heights else None,
-                generations=gens,
-                population=pop,
-                sigma=args.sigma,
-                sigma_max=args.sigma_max,
-                seed=seed,
-                backend=args.backend,
-                continue_on_failure=args.continue_on_failure,
-                stop_when_solved=args.stop_when_solved,
-                checkpoint_every=args.checkpoint_every,
-                fitness_options=mc.FitnessOptions(orientation_weight=args.orientation_weight),
-            )
+            task, config = resolve(args.task, args.preset, pop, gens, seed, args.backend, flags)
             runs = [("curriculum", mc.run_curriculum)] + (
                 [("baseline", mc.run_baseline)] if args.baseline else []
             )
@@ -132,6 +186,10 @@ def main(argv=None) -> int:
                     "final_utility": last.best_utility,
                     "backend": result.backend,
                     "device_kind": jax.devices()[0].device_kind,
+                    "config": config.to_dict(),
+                    "max_body_contact": None
+                    if task.max_body_contact == float("inf")
+                    else task.max_body_contact,
                     "stages": summary["stages"],
                     "best_knots": last.best_knots.tolist(),
                 }
@@ -143,7 +201,20 @@ def main(argv=None) -> int:
                     flush=True,
                 )
                 args.out.parent.mkdir(parents=True, exist_ok=True)
-                args.out.write_text(json.dumps({"machine": machine, "rows": rows}, indent=1))
+                doc = {"machine": machine, "options": options, "rows": rows, "success": success_table(rows)}
+                args.out.write_text(json.dumps(doc, indent=1))
+    table = success_table(rows)
+    print(f"{'run':<11} {'population':>10} {'seeds':>5} {'solved':>6} {'rate':>5} {'median s':>9}")
+    for t in table:
+        med = "-" if t["median_solved_wall_s"] is None else f"{t['median_solved_wall_s']:.0f}"
+        print(
+            f"{t['run']:<11} {t['population']:>10} {t['seeds']:>5} {t['solved']:>6} {t['success_rate']:>5.2f} {med:>9}"
+        )
+    if args.plot is not None and table:
+        plot_success(
+            args.plot, table, f"{args.task}: {args.preset} preset, {', '.join(map(str, args.seeds))} seeds"
+        )
+        print(f"wrote {args.plot}")
     print(f"wrote {args.out}")
     return 0
 

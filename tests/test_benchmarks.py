@@ -54,29 +54,50 @@ def test_throughput_tiny_warp(tmp_path, capsys):
 
 
 def test_time_to_solve_tiny(tmp_path):
-    out = tmp_path / "s.json"
-    code = time_to_solve.main(
-        [
-            "--task",
-            "half_cheetah_jump",
-            "--settings",
-            "4x1",
-            "--heights",
-            "0.0",
-            "0.05",
-            "--duration",
-            "0.05",
-            "--backend",
-            "native",
-            "--baseline",
-            "--out",
-            str(out),
-        ]
-    )
+    out, plot = tmp_path / "s.json", tmp_path / "s.png"
+    flags = "--heights 0.0 0.05 --duration 0.05 --no-check"
+    args = [
+        "--task",
+        "half_cheetah_jump",
+        "--settings",
+        "4x1",
+        "3x1",
+        "--seeds",
+        "0",
+        "1",
+        "--backend",
+        "native",
+    ]
+    code = time_to_solve.main([*args, "--flags", flags, "--baseline", "--out", str(out), "--plot", str(plot)])
     assert code == 0
-    rows = json.loads(out.read_text())["rows"]
-    assert {r["run"] for r in rows} == {"curriculum", "baseline"}
+    doc = json.loads(out.read_text())
+    rows = doc["rows"]
+    assert {r["run"] for r in rows} == {"curriculum", "baseline"} and len(rows) == 8
     assert all("wall_time_s" in r and "solved" in r for r in rows)
+    # Every other option is the experiment's fast preset, as the experiment resolves it.
+    config = rows[0]["config"]
+    assert config["sigma"] == 0.1 == config["sigma_max"] and config["stop_when_solved"]
+    assert config["fitness_options"]["settle_weight"] == 20.0 and config["heights"] == [0.0, 0.05]
+    table = {(t["run"], t["population"]): t for t in doc["success"]}
+    assert set(table) == {(r, p) for r in ("curriculum", "baseline") for p in (3, 4)}
+    for (run, pop), t in table.items():
+        these = [r for r in rows if r["run"] == run and r["population"] == pop]
+        assert t["seeds"] == 2 and t["success_rate"] == sum(r["solved"] for r in these) / 2
+    assert plot.stat().st_size > 0
+    # Rows already written are not run again.
+    assert time_to_solve.main([*args, "--flags", flags, "--baseline", "--out", str(out)]) == 0
+    assert len(json.loads(out.read_text())["rows"]) == 8
+
+
+def test_time_to_solve_bad_input_is_one_line_and_exit_2(tmp_path, capsys):
+    out = tmp_path / "s.json"
+    assert time_to_solve.main(["--task", "nope", "--out", str(out)]) == 2
+    assert (
+        time_to_solve.main(["--task", "half_cheetah_jump", "--flags", "--sigma -1", "--out", str(out)]) == 2
+    )
+    err = capsys.readouterr().err
+    assert "unknown task" in err and "sigma" in err and "Traceback" not in err
+    assert not out.exists()
 
 
 def test_tuning_tiny(tmp_path):
