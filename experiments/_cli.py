@@ -521,7 +521,15 @@ def _media(out: Path, name: str, result, fitness, task, mc) -> list[str]:
     fps = 25
     stride = max(1, round(1 / (fps * task.control_dt)))
     m = fitness.metrics(np.asarray(stage.best_knots)[None], env, trajectory=True, stride=stride)
-    frames = render.render_frames(task, np.asarray(m.trajectory[0]), env)
+    try:
+        frames = render.render_frames(task, np.asarray(m.trajectory[0]), env)
+    except Exception as e:  # no OpenGL here: the run's results stand, only its pictures are missing
+        print(
+            f"warning: no {name} video or filmstrip: offscreen rendering failed "
+            f"({type(e).__name__}: {e}); MUJOCO_GL={os.environ.get('MUJOCO_GL')}, or pass --no-video",
+            file=sys.stderr,
+        )
+        return []
     tag = f"{name}_stage{stage.index}"
     render.save_gif(frames, out / f"{tag}.gif", fps)
     render.filmstrip(frames, out / f"{tag}_filmstrip.png")

@@ -351,3 +351,19 @@ def test_sigterm_keeps_the_checkpoint_and_resumes(tmp_path):
     assert _cli.main("laikago_jump", "t", ["--out", str(out), "--resume"]) == 0
     metrics = json.loads((out / "metrics.json").read_text())
     assert metrics["curriculum"]["stages"][0]["generations"] == 60
+
+
+def test_no_opengl_is_a_warning_not_a_failure(tmp_path, monkeypatch, capsys):
+    from mjx_curriculum import render
+
+    def no_gl(*args, **kwargs):
+        raise ImportError("Failed to import OpenGL backend (MUJOCO_GL='egl'): No module named 'OpenGL'")
+
+    monkeypatch.setattr(render, "render_frames", no_gl)
+    out = tmp_path / "run"
+    args = [*FAST, "--skip-baseline", "--no-check", "--generations", "1", "--out", str(out)]
+    assert _cli.main("half_cheetah_jump", "test", args) == 0
+    err = capsys.readouterr().err
+    assert "warning: no curriculum video" in err and "No module named 'OpenGL'" in err and "--no-video" in err
+    assert (out / "metrics.json").is_file() and (out / "curves.png").is_file()
+    assert not list(out.glob("*.gif"))
