@@ -100,6 +100,9 @@ def plot_success(path: Path, table: list[dict], title: str) -> None:
                 label=f"{run} ({min(n)}-{max(n)} seeds)" if min(n) != max(n) else f"{run} ({n[0]} seeds)",
             )
     ax.set_xscale("log", base=2)
+    pops = sorted({t["population"] for t in table})
+    ax.set_xticks(pops, [str(p) for p in pops])
+    ax.minorticks_off()
     ax.set_ylim(-0.05, 1.05)
     ax.set_xlabel("population")
     ax.set_ylabel("success rate (target stage solved)")
@@ -212,7 +215,7 @@ def main(argv=None) -> int:
         )
     if args.plot is not None and table:
         plot_success(
-            args.plot, table, f"{args.task}: {args.preset} preset, {', '.join(map(str, args.seeds))} seeds"
+            args.plot, table, f"{args.task}: {args.preset} preset, seeds {', '.join(map(str, args.seeds))}"
         )
         print(f"wrote {args.plot}")
     print(f"wrote {args.out}")
