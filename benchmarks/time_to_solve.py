@@ -1,6 +1,6 @@
 """Wall-clock time to solve a curriculum, compilation included, and success rate over seeds.
 
-    python -m benchmarks.time_to_solve --task half_cheetah_jump --settings 16x150 64x150 \
+    python -m benchmarks.time_to_solve --task half_cheetah_jump --settings 16x150 64x150 \\
         --seeds 0 1 2 --baseline --out benchmarks/results/tts.json --plot tts.png
 
 A setting is ``POPULATIONxGENERATIONS`` (generations per stage). Every other
