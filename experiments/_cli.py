@@ -536,16 +536,40 @@ def _media(out: Path, name: str, result, fitness, task, mc) -> list[str]:
     return [f"{tag}.gif", f"{tag}_filmstrip.png"]
 
 
-def _stop_on_sigterm():
-    """Treat SIGTERM (a scheduler's or ``timeout``'s stop) as Ctrl-C; returns the undo."""
+class _Stopper:
+    """Ctrl-C or SIGTERM (a scheduler's or ``timeout``'s stop) during the search.
+
+    The first asks the search to stop at its next checkpoint (``request_stop``), so the
+    chunk that is running is finished and saved and no exception breaks off XLA; a
+    second stops at once, as Python's default Ctrl-C does.
+    """
+
+    def __init__(self, request_stop):
+        self.request_stop = request_stop
+        self.count = 0
+
+    def __call__(self, signum, frame):
+        self.count += 1
+        if self.count > 1:
+            raise KeyboardInterrupt
+        self.request_stop()
+        # os.write, not print: the handler may interrupt a print to the same stream.
+        os.write(2, b"\nstopping at the next checkpoint (Ctrl-C again to stop now)\n")
+
+
+def _install_stopper(request_stop):
+    """Route SIGINT and SIGTERM to a :class:`_Stopper`; returns it and the undo."""
+    stopper = _Stopper(request_stop)
     if threading.current_thread() is not threading.main_thread():
-        return lambda: None  # signal handlers can only be set from the main thread
+        return stopper, lambda: None  # signal handlers can only be set from the main thread
+    previous = {sig: signal.signal(sig, stopper) for sig in (signal.SIGINT, signal.SIGTERM)}
 
-    def interrupt(signum, frame):
-        raise KeyboardInterrupt
+    def restore():
+        for sig, handler in previous.items():
+            signal.signal(sig, handler)
+        request_stop(False)  # a request that came after the last run's last check
 
-    previous = signal.signal(signal.SIGTERM, interrupt)
-    return lambda: signal.signal(signal.SIGTERM, previous)
+    return stopper, restore
 
 
 def main(task_name: str, description: str, argv=None) -> int:
@@ -626,7 +650,7 @@ def main(task_name: str, description: str, argv=None) -> int:
     print(f"output {out}")
     bar = _ProgressBar(population * fo.episodes * task.num_steps * task.n_substeps)
     curriculum = baseline = None
-    restore = _stop_on_sigterm()
+    stopper, restore = _install_stopper(mc.request_stop)
     try:
         if not args.skip_curriculum:
             curriculum = mc.run_curriculum(
@@ -638,6 +662,8 @@ def main(task_name: str, description: str, argv=None) -> int:
             )
             bar.close()
         if not args.skip_baseline:
+            if stopper.count:  # asked during the curriculum's last chunk: don't start the baseline
+                raise KeyboardInterrupt
             baseline = mc.run_baseline(
                 task, config, checkpoint_dir=out / "checkpoints" / "baseline", progress=bar
             )

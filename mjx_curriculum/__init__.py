@@ -3,7 +3,7 @@
 from mjx_curriculum import check, checkpoint, rbf, refine, retime, robust, tasks
 from mjx_curriculum.check import CheckConfig, make_check
 from mjx_curriculum.config import STRATEGIES, CurriculumConfig, EnvAxis, default_population
-from mjx_curriculum.curriculum import run_baseline, run_curriculum
+from mjx_curriculum.curriculum import request_stop, run_baseline, run_curriculum
 from mjx_curriculum.fitness import (
     DIVERGED_UTILITY,
     EpisodeMetrics,
@@ -50,6 +50,7 @@ __all__ = [
     "make_refiner",
     "rbf",
     "refine",
+    "request_stop",
     "retime",
     "robust",
     "run_baseline",

@@ -57,6 +57,7 @@ __all__ = [
     "Progress",
     "StageResult",
     "default_population",
+    "request_stop",
     "run_baseline",
     "run_curriculum",
 ]
@@ -193,12 +194,13 @@ def _run(
 
     host = search_lib.host
     host.progress = progress
-    host.interrupted = False
     host.solved = sum(s.success for s in stage_results)
     env_steps_per_gen = search.population * fitness.options.episodes * task.num_steps * task.n_substeps
     with search_lib.CompileTimer() as timer:
         try:
             while not progress_state["done"]:
+                if host.interrupted:  # asked before this run started: nothing new to save
+                    _stop()
                 stage = progress_state["stage"]
                 env = envs[stage]
                 stage_t0 = time.perf_counter()
@@ -226,7 +228,7 @@ def _run(
                     if checkpointer is not None and progress_state["generation"] < generations:
                         _save(checkpointer, carry, progress_state, timer, t0)
                     if host.interrupted and progress_state["generation"] < generations:
-                        raise KeyboardInterrupt  # after the save: the chunk's work is kept
+                        _stop()  # after the save: the chunk's work is kept
                 best_knots = np.asarray(carry["best_x"]).reshape(search.knot_shape)
                 if m is None or not bool(m.success[0]):
                     # One evaluation per stage result: repeated rollouts of a chaotic jump on a GPU
@@ -286,7 +288,7 @@ def _run(
                 if checkpointer is not None:
                     _save(checkpointer, carry, progress_state, timer, t0)
                 if host.interrupted and not progress_state["done"]:
-                    raise KeyboardInterrupt
+                    _stop()
         except jax.errors.JaxRuntimeError as e:
             # Ctrl-C inside a host callback (the native rollout, say) reaches here wrapped by XLA.
             if "KeyboardInterrupt" in str(e):
@@ -330,6 +332,28 @@ def _initial_knots(knots: Any, shape: tuple[int, int]) -> np.ndarray:
     if not np.all(np.isfinite(arr)):
         raise ValueError("initial_knots must be finite")
     return arr
+
+
+def request_stop(requested: bool = True) -> None:
+    """Ask the running search to stop at its next checkpoint (or withdraw the request).
+
+    Safe to call from a signal handler or the progress callback: it only sets a flag.
+    :func:`run_curriculum` and :func:`run_baseline` look at it after each chunk of
+    ``checkpoint_every`` generations (after saving the chunk) and at each stage's end;
+    there they raise ``KeyboardInterrupt`` and clear the request. A request made
+    between runs stops the next run before its first chunk. Stopping this way, rather
+    than by an exception raised mid-chunk, never breaks off XLA inside a host
+    callback, so the chunk's work is saved and the process exits cleanly.
+
+    Args:
+      requested: ``False`` withdraws a pending request.
+    """
+    search_lib.host.interrupted = bool(requested)
+
+
+def _stop() -> None:
+    search_lib.host.interrupted = False  # the request is answered
+    raise KeyboardInterrupt
 
 
 def _save(checkpointer, carry, progress_state, timer, t0) -> None:

@@ -146,9 +146,9 @@ class _Host:
     def __init__(self):
         self.progress: Callable[[Progress], None] | None = None
         self.solved = 0  # stages of this run solved so far, for the progress reports
-        # Ctrl-C that lands inside the progress callback: raised inside XLA it would surface as a
-        # runtime error with the chunk half done; instead it is noted and re-raised once the chunk
-        # is saved.
+        # A stop request (request_stop, or Ctrl-C that lands inside the progress callback): raised
+        # inside XLA it would surface as a runtime error with the chunk half done; instead it is
+        # noted and raised as KeyboardInterrupt once the chunk is saved.
         self.interrupted = False
 
 

@@ -89,6 +89,29 @@ def test_time_to_solve_tiny(tmp_path):
     assert len(json.loads(out.read_text())["rows"]) == 8
 
 
+def test_time_to_solve_stops_on_request_and_resumes(tmp_path, monkeypatch, capsys):
+    import mjx_curriculum as mc
+    from mjx_curriculum import search as search_lib
+
+    out = tmp_path / "s.json"
+    args = ["--task", "half_cheetah_jump", "--settings", "3x2", "--backend", "native", "--baseline"]
+    args += ["--flags", "--heights 0.0 --duration 0.05 --no-check", "--out", str(out)]
+    real = mc.run_baseline
+
+    def asked_to_stop(*a, **k):
+        mc.request_stop()  # as the first Ctrl-C does
+        return real(*a, **k)
+
+    monkeypatch.setattr(mc, "run_baseline", asked_to_stop)
+    assert time_to_solve.main(args) == 130
+    assert "interrupted" in capsys.readouterr().err
+    assert [r["run"] for r in json.loads(out.read_text())["rows"]] == ["curriculum"]
+    assert not search_lib.host.interrupted
+    monkeypatch.setattr(mc, "run_baseline", real)
+    assert time_to_solve.main(args) == 0
+    assert [r["run"] for r in json.loads(out.read_text())["rows"]] == ["curriculum", "baseline"]
+
+
 def test_time_to_solve_bad_input_is_one_line_and_exit_2(tmp_path, capsys):
     out = tmp_path / "s.json"
     assert time_to_solve.main(["--task", "nope", "--out", str(out)]) == 2

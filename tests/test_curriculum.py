@@ -364,6 +364,42 @@ def test_ctrl_c_in_progress_callback_keeps_the_chunk(tiny_task, tmp_path):
         np.testing.assert_array_equal(a.best_knots, b.best_knots)
 
 
+def test_request_stop_ends_the_run_at_the_next_checkpoint(tiny_task, tmp_path):
+    config = mc.CurriculumConfig(**dict(TINY, generations=6, checkpoint_every=2))
+    seen = []
+
+    def ask(p):
+        seen.append((p.stage, p.generation))
+        if (p.stage, p.generation) == (0, 3):
+            mc.request_stop()  # what the CLI's signal handler does; no exception inside XLA
+
+    with pytest.raises(KeyboardInterrupt):
+        mc.run_curriculum(tiny_task, config, checkpoint_dir=tmp_path / "c", progress=ask)
+    assert seen[-1] == (0, 4)  # the chunk in flight was finished, no more
+    assert not search_lib.host.interrupted  # the request was answered
+    resumed = []
+    result = mc.run_curriculum(tiny_task, config, checkpoint_dir=tmp_path / "c", progress=resumed.append)
+    assert (resumed[0].stage, resumed[0].generation) == (0, 5)
+    reference = mc.run_curriculum(tiny_task, config)
+    for a, b in zip(result.stages, reference.stages, strict=True):
+        np.testing.assert_array_equal(a.best_knots, b.best_knots)
+
+
+def test_request_stop_between_runs_stops_the_next_before_its_first_chunk(tiny_task):
+    seen = []
+    mc.request_stop()
+    try:
+        with pytest.raises(KeyboardInterrupt):
+            mc.run_baseline(tiny_task, mc.CurriculumConfig(**TINY), progress=seen.append)
+    finally:
+        mc.request_stop(False)
+    assert seen == [] and not search_lib.host.interrupted
+    mc.request_stop()
+    mc.request_stop(False)  # withdrawn: the run goes on
+    assert mc.run_baseline(tiny_task, mc.CurriculumConfig(**TINY), progress=seen.append).stages
+    assert seen
+
+
 def test_ctrl_c_wrapped_by_xla_is_a_keyboard_interrupt(tiny_task, monkeypatch):
     # Ctrl-C during a host callback (e.g. the native rollout) comes out of XLA as a runtime error.
     def search_raising(message):

@@ -1,5 +1,6 @@
 import json
 import os
+import signal
 
 import jsonschema
 import numpy as np
@@ -324,8 +325,18 @@ def test_init_from_run_folder_and_npz(run_folder, tmp_path, capsys):
         assert exc.value.code == 2
 
 
-def test_sigterm_keeps_the_checkpoint_and_resumes(tmp_path):
-    import signal
+def test_first_signal_asks_to_stop_and_a_second_stops_at_once():
+    asked = []
+    stopper = _cli._Stopper(lambda: asked.append(True))
+    stopper(signal.SIGINT, None)  # no exception: the search stops at its next checkpoint
+    assert asked == [True]
+    with pytest.raises(KeyboardInterrupt):
+        stopper(signal.SIGINT, None)
+    assert asked == [True]
+
+
+@pytest.mark.parametrize("sig", ["SIGTERM", "SIGINT"])
+def test_signal_keeps_the_checkpoint_and_resumes(tmp_path, sig):
     import subprocess
     import sys
 
@@ -343,10 +354,11 @@ def test_sigterm_keeps_the_checkpoint_and_resumes(tmp_path):
     for line in proc.stderr:  # the progress lines: wait until the search runs
         if line.startswith("[curriculum stage 0] gen"):
             break
-    proc.send_signal(signal.SIGTERM)
+    proc.send_signal(getattr(signal, sig))
     _, err = proc.communicate(timeout=120)
     assert proc.returncode == 130, err
-    assert "--resume" in err and "Traceback" not in err
+    assert "stopping at the next checkpoint" in err
+    assert "--resume" in err and "Traceback" not in err and "Exception ignored" not in err
     assert any((out / "checkpoints" / "curriculum").iterdir())
     assert _cli.main("laikago_jump", "t", ["--out", str(out), "--resume"]) == 0
     metrics = json.loads((out / "metrics.json").read_text())
