@@ -30,7 +30,7 @@ import jax
 import mujoco
 
 import mjx_curriculum as mc
-from experiments import _cli
+from experiments import _cli, _terminal
 
 
 def parse_setting(text: str) -> tuple[int, int]:
@@ -152,7 +152,7 @@ def main(argv=None) -> int:
         "mujoco": mujoco.__version__,
     }
     options = {"preset": args.preset, "flags": flags, "backend": args.backend}
-    stopper, restore = _cli._install_stopper(mc.request_stop)
+    stopper, restore = _terminal.install_stopper(mc.request_stop)
     try:
         for pop, gens in args.settings:
             for seed in args.seeds:

@@ -12,62 +12,13 @@ import dataclasses
 import datetime
 import json
 import os
-import signal
 import sys
-import threading
-import time
 from pathlib import Path
 
-os.environ.setdefault("MUJOCO_GL", "egl")
+from experiments._terminal import ProgressBar, install_stopper
+from experiments.presets import PRESETS, task_preset
 
-PRESETS = {
-    # The paper: M = 9, K = 1000, N = 20, CMA-ES's default population (18 for 120 parameters).
-    "paper": {"generations": 1000, "population": None, "sigma": 0.3, "num_points": 20},
-    # Time to solve, measured (benchmarks/results/README.md): on one H100, population 2048 solved the
-    # Laikago's flat stage in 25 generations; each stage ends once its best member succeeds.
-    # Native: what a CPU host can afford (64 x 150 solved the Laikago's flat stage on 2 cores).
-    "fast": {
-        "mjx": {"generations": 60, "population": 2048, "checkpoint_every": 5},
-        "native": {"generations": 150, "population": 64, "checkpoint_every": 10},
-        # Under the settled-end success test, sigma 0.3 around the home pose tips almost every
-        # Laikago member over, and it solved 2 of 13 cheetah stages where 0.1 solved 11 (docs/RESULTS.md).
-        "sigma": 0.1,
-        # Large populations let CMA-ES's step size run away (benchmarks/NOTES.md, items 5 and 7):
-        # the step size may shrink but never grow past its start.
-        "cap_at_sigma": True,
-        "stop_when_solved": True,
-        "num_points": 20,
-        # What got furthest under the settled-end test (docs/RESULTS.md). Laikago: twice the
-        # orientation weight keeps it upright, a quarter of the joint weight lets it fold its legs over
-        # the box, the final-state weight moves it toward the goal at all, the settle weight asks it to
-        # stand there for the last 0.5 s, and the tilt penalty rules out somersaults.
-        # The speed penalty asks for a settled landing, the contact penalty and the 0.1 s limit on the
-        # trunk touching the box rule out lying on it and sliding off, and retimed stage starts and
-        # restarts on stagnation are what carried the Laikago from 0.35 to 0.40 m (docs/RESULTS.md).
-        "fitness": {
-            "laikago_jump": {
-                "orientation_weight": 2.0,
-                "joint_weight": 0.25,
-                "final_weight": 10.0,
-                "settle_weight": 20.0,
-                "tilt_penalty": 100.0,
-                "speed_penalty": 10.0,
-                "contact_penalty": 10.0,
-            },
-            "half_cheetah_jump": {"settle_weight": 20.0},
-        },
-        "task": {"laikago_jump": {"retime": 5, "restart_patience": 50, "max_body_contact": 0.1}},
-    },
-    # A real but small run, every stage attempted: about 3 minutes on a 2-core CPU (native backend).
-    "quick": {
-        "generations": 30,
-        "population": 32,
-        "stages": 3,
-        "sigma": 0.3,
-        "num_points": 20,
-        "continue_on_failure": True,
-    },
-}
+os.environ.setdefault("MUJOCO_GL", "egl")
 
 
 class _Parser(argparse.ArgumentParser):
@@ -281,11 +232,6 @@ def _auto_backend(args, task, mc) -> str:
     return "mjx" if population * (args.episodes or 1) >= AUTO_MJX_MIN_ROLLOUTS else "native"
 
 
-def _task_preset(preset: str, task_name: str) -> dict:
-    """The preset's options for one task (stage starts, restarts, the success test's contact limit)."""
-    return PRESETS.get(preset, {}).get("task", {}).get(task_name, {})
-
-
 def resolve_task(args, task):
     """The task with the flags' (or the preset's) episode length and success-test contact limit.
 
@@ -295,7 +241,7 @@ def resolve_task(args, task):
     if args.duration is not None:
         task = dataclasses.replace(task, duration=args.duration)
     if args.max_body_contact is None and not args.resume:
-        args.max_body_contact = _task_preset(args.preset, task.name).get("max_body_contact")
+        args.max_body_contact = task_preset(args.preset, task.name).get("max_body_contact")
     if args.max_body_contact == float("inf"):  # the test switched off
         args.max_body_contact = None
     if args.max_body_contact is not None:
@@ -317,7 +263,7 @@ def resolve_config(args, task, mc):
     preset.update(preset.pop(resolved_backend, {}))
     preset.pop("mjx", None)
     preset.pop("native", None)
-    task_preset = _task_preset(args.preset, task.name)
+    task_opts = task_preset(args.preset, task.name)
     fields = {
         "stages": args.stages if args.stages is not None else preset.get("stages"),
         "heights": tuple(args.heights) if args.heights else None,
@@ -338,9 +284,9 @@ def resolve_config(args, task, mc):
         "check": _check_config(args, mc),
         "restart_patience": (args.restart_patience or None)
         if args.restart_patience is not None
-        else task_preset.get("restart_patience"),
+        else task_opts.get("restart_patience"),
         "restart_sigma": args.restart_sigma,
-        "retime": args.retime if args.retime is not None else task_preset.get("retime", 0),
+        "retime": args.retime if args.retime is not None else task_opts.get("retime", 0),
         "fitness_options": _fitness_options(args, mc, preset.get("fitness", {}).get(task.name, {})),
     }
     if fields["fitness_options"].mjx_impl == "warp" and resolved_backend == "mjx":
@@ -465,54 +411,6 @@ def _prepare_out(args, task_name: str) -> Path:
     return out
 
 
-class _ProgressBar:
-    """A tqdm bar per stage on a terminal; plain lines every 10% otherwise."""
-
-    def __init__(self, steps_per_generation: int):
-        self.steps = steps_per_generation
-        self.tty = sys.stderr.isatty()
-        self.bar = None
-        self.key = None
-        self.t0 = time.perf_counter()
-        self.gen0 = 0
-
-    def __call__(self, p):
-        key = (p.run, p.stage)
-        if key != self.key:
-            self.close()
-            # Rates count from the first report seen (a resumed stage starts part-way; the first
-            # generation's own time is unknown), so the first report has none.
-            self.key, self.t0, self.gen0 = key, time.perf_counter(), p.generation
-            if self.tty:
-                from tqdm import tqdm
-
-                self.bar = tqdm(
-                    total=p.generations,
-                    initial=p.generation - 1,
-                    desc=f"{p.run} stage {p.stage}",
-                    leave=True,
-                    file=sys.stderr,
-                )
-        elapsed, done = time.perf_counter() - self.t0, p.generation - self.gen0
-        rate = f"{self.steps * done / elapsed:.3g}" if done > 0 and elapsed > 0 else "-"
-        eta = f"{elapsed / done * (p.generations - p.generation):.0f}s" if done > 0 else "-"
-        if self.bar is not None:
-            self.bar.update(1)
-            self.bar.set_postfix(best=f"{p.best_so_far:.2f}", solved=p.solved_stages, steps_s=rate)
-        elif p.generation == p.generations or p.generation % max(1, p.generations // 10) == 0:
-            print(
-                f"[{p.run} stage {p.stage}] gen {p.generation}/{p.generations} best {p.best_so_far:.3f} "
-                f"solved {p.solved_stages} {rate} env-steps/s eta {eta}",
-                file=sys.stderr,
-                flush=True,
-            )
-
-    def close(self):
-        if self.bar is not None:
-            self.bar.close()
-            self.bar = None
-
-
 def _media(out: Path, name: str, result, fitness, task, mc) -> list[str]:
     from mjx_curriculum import render
 
@@ -534,42 +432,6 @@ def _media(out: Path, name: str, result, fitness, task, mc) -> list[str]:
     render.save_gif(frames, out / f"{tag}.gif", fps)
     render.filmstrip(frames, out / f"{tag}_filmstrip.png")
     return [f"{tag}.gif", f"{tag}_filmstrip.png"]
-
-
-class _Stopper:
-    """Ctrl-C or SIGTERM (a scheduler's or ``timeout``'s stop) during the search.
-
-    The first asks the search to stop at its next checkpoint (``request_stop``), so the
-    chunk that is running is finished and saved and no exception breaks off XLA; a
-    second stops at once, as Python's default Ctrl-C does.
-    """
-
-    def __init__(self, request_stop):
-        self.request_stop = request_stop
-        self.count = 0
-
-    def __call__(self, signum, frame):
-        self.count += 1
-        if self.count > 1:
-            raise KeyboardInterrupt
-        self.request_stop()
-        # os.write, not print: the handler may interrupt a print to the same stream.
-        os.write(2, b"\nstopping at the next checkpoint (Ctrl-C again to stop now)\n")
-
-
-def _install_stopper(request_stop):
-    """Route SIGINT and SIGTERM to a :class:`_Stopper`; returns it and the undo."""
-    stopper = _Stopper(request_stop)
-    if threading.current_thread() is not threading.main_thread():
-        return stopper, lambda: None  # signal handlers can only be set from the main thread
-    previous = {sig: signal.signal(sig, stopper) for sig in (signal.SIGINT, signal.SIGTERM)}
-
-    def restore():
-        for sig, handler in previous.items():
-            signal.signal(sig, handler)
-        request_stop(False)  # a request that came after the last run's last check
-
-    return stopper, restore
 
 
 def main(task_name: str, description: str, argv=None) -> int:
@@ -648,9 +510,9 @@ def main(task_name: str, description: str, argv=None) -> int:
             f"+-{ck.force_noise}, torso mass +-{ck.mass_noise}; seed {ck.seed})"
         )
     print(f"output {out}")
-    bar = _ProgressBar(population * fo.episodes * task.num_steps * task.n_substeps)
+    bar = ProgressBar(population * fo.episodes * task.num_steps * task.n_substeps)
     curriculum = baseline = None
-    stopper, restore = _install_stopper(mc.request_stop)
+    stopper, restore = install_stopper(mc.request_stop)
     try:
         if not args.skip_curriculum:
             curriculum = mc.run_curriculum(

@@ -6,7 +6,7 @@ import jsonschema
 import numpy as np
 import pytest
 
-from experiments import _cli
+from experiments import _cli, _terminal, presets
 from mjx_curriculum import report
 
 FAST = [
@@ -201,8 +201,8 @@ def test_fast_preset_laikago_stage_starts_restarts_and_contact_limit():
     # 0 switches the preset's stage-start retiming and restarts off.
     off = _cli.resolve_config(parse(["--retime", "0", "--restart-patience", "0"]), laikago, mc)
     assert (off.retime, off.restart_patience) == (0, None)
-    assert _cli._task_preset("fast", "laikago_jump")["max_body_contact"] == 0.1
-    assert _cli._task_preset("paper", "laikago_jump") == {}
+    assert presets.task_preset("fast", "laikago_jump")["max_body_contact"] == 0.1
+    assert presets.task_preset("paper", "laikago_jump") == {}
 
 
 @pytest.mark.parametrize(
@@ -327,7 +327,7 @@ def test_init_from_run_folder_and_npz(run_folder, tmp_path, capsys):
 
 def test_first_signal_asks_to_stop_and_a_second_stops_at_once():
     asked = []
-    stopper = _cli._Stopper(lambda: asked.append(True))
+    stopper = _terminal.Stopper(lambda: asked.append(True))
     stopper(signal.SIGINT, None)  # no exception: the search stops at its next checkpoint
     assert asked == [True]
     with pytest.raises(KeyboardInterrupt):

@@ -1,0 +1,100 @@
+"""What the experiments show on the terminal and how they answer Ctrl-C.
+
+A progress bar (tqdm on a terminal, plain lines otherwise) and the two-step stop:
+the first SIGINT or SIGTERM asks the search to stop at its next checkpoint, a
+second stops at once.
+"""
+
+from __future__ import annotations
+
+import os
+import signal
+import sys
+import threading
+import time
+
+__all__ = ["ProgressBar", "Stopper", "install_stopper"]
+
+
+class ProgressBar:
+    """A tqdm bar per stage on a terminal; plain lines every 10% otherwise."""
+
+    def __init__(self, steps_per_generation: int):
+        self.steps = steps_per_generation
+        self.tty = sys.stderr.isatty()
+        self.bar = None
+        self.key = None
+        self.t0 = time.perf_counter()
+        self.gen0 = 0
+
+    def __call__(self, p):
+        key = (p.run, p.stage)
+        if key != self.key:
+            self.close()
+            # Rates count from the first report seen (a resumed stage starts part-way; the first
+            # generation's own time is unknown), so the first report has none.
+            self.key, self.t0, self.gen0 = key, time.perf_counter(), p.generation
+            if self.tty:
+                from tqdm import tqdm
+
+                self.bar = tqdm(
+                    total=p.generations,
+                    initial=p.generation - 1,
+                    desc=f"{p.run} stage {p.stage}",
+                    leave=True,
+                    file=sys.stderr,
+                )
+        elapsed, done = time.perf_counter() - self.t0, p.generation - self.gen0
+        rate = f"{self.steps * done / elapsed:.3g}" if done > 0 and elapsed > 0 else "-"
+        eta = f"{elapsed / done * (p.generations - p.generation):.0f}s" if done > 0 else "-"
+        if self.bar is not None:
+            self.bar.update(1)
+            self.bar.set_postfix(best=f"{p.best_so_far:.2f}", solved=p.solved_stages, steps_s=rate)
+        elif p.generation == p.generations or p.generation % max(1, p.generations // 10) == 0:
+            print(
+                f"[{p.run} stage {p.stage}] gen {p.generation}/{p.generations} best {p.best_so_far:.3f} "
+                f"solved {p.solved_stages} {rate} env-steps/s eta {eta}",
+                file=sys.stderr,
+                flush=True,
+            )
+
+    def close(self):
+        if self.bar is not None:
+            self.bar.close()
+            self.bar = None
+
+
+class Stopper:
+    """Ctrl-C or SIGTERM (a scheduler's or ``timeout``'s stop) during the search.
+
+    The first asks the search to stop at its next checkpoint (``request_stop``), so the
+    chunk that is running is finished and saved and no exception breaks off XLA; a
+    second stops at once, as Python's default Ctrl-C does.
+    """
+
+    def __init__(self, request_stop):
+        self.request_stop = request_stop
+        self.count = 0
+
+    def __call__(self, signum, frame):
+        self.count += 1
+        if self.count > 1:
+            raise KeyboardInterrupt
+        self.request_stop()
+        # os.write, not print: the handler may interrupt a print to the same stream.
+        os.write(2, b"\nstopping at the next checkpoint (Ctrl-C again to stop now)\n")
+
+
+def install_stopper(request_stop):
+    """Route SIGINT and SIGTERM to a :class:`Stopper`; returns it and the undo."""
+    stopper = Stopper(request_stop)
+    if threading.current_thread() is not threading.main_thread():
+        return stopper, lambda: None  # signal handlers can only be set from the main thread
+    previous = {sig: signal.signal(sig, stopper) for sig in (signal.SIGINT, signal.SIGTERM)}
+
+    def restore():
+        for sig, handler in previous.items():
+            signal.signal(sig, handler)
+        request_stop(False)  # a request that came after the last run's last check
+
+    return stopper, restore
