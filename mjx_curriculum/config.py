@@ -120,7 +120,7 @@ class CurriculumConfig:
         (and the baseline's) is replayed in C MuJoCo and rolled out in
         perturbed episodes, and the outcome reported; default none (off). It
         measures only: the search and the checkpoint fingerprint ignore it.
-      fitness_options: a :class:`~mjx_curriculum.fitness.FitnessOptions`.
+      fitness_options: a :class:`~mjx_curriculum.FitnessOptions`.
     """
 
     stages: int | None = None

@@ -55,7 +55,7 @@ def episode_envs(key: jax.Array, env: EnvParams, options, max_box_height: float)
     Args:
       key: PRNG key; the only source of the draws.
       env: the nominal environment (scalars, may be traced).
-      options: a :class:`~mjx_curriculum.fitness.FitnessOptions` (``episodes`` and the noise scales).
+      options: a :class:`~mjx_curriculum.FitnessOptions` (``episodes`` and the noise scales).
       max_box_height: the task's largest box height, m.
     """
     r = options.episodes
