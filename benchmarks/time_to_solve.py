@@ -217,11 +217,12 @@ def main(argv=None) -> int:
                     }
                     args.out.write_text(json.dumps(doc, indent=1))
     except KeyboardInterrupt:
-        print(
-            f"\ninterrupted; rows so far in {args.out}, checkpoints in {args.checkpoints}: "
-            "the same command resumes",
-            file=sys.stderr,
+        kept = (
+            f"checkpoints in {args.checkpoints}"
+            if args.checkpoints
+            else "no --checkpoints: the run in flight is lost"
         )
+        print(f"\ninterrupted; rows so far in {args.out}, {kept}; the same command resumes", file=sys.stderr)
         return 130
     finally:
         restore()
