@@ -165,6 +165,19 @@ def build_parser(task_name: str, description: str) -> argparse.ArgumentParser:
     )
     p.add_argument("--restart-sigma", type=float, help="step size of a restart (default --sigma)")
     p.add_argument(
+        "--restart-from",
+        choices=("best", "start"),
+        help="where a restart puts the search: the stage's best member (best, the default) or the "
+        "stage's own start, a fresh attempt each time that leaves a local optimum such as lying on "
+        "the box (start; patience then counts from the attempt's own best)",
+    )
+    p.add_argument(
+        "--restart-tol",
+        type=float,
+        help="how much the best must rise for the patience to start again (utility units; default 0, "
+        "any rise): a search creeping up a local optimum is restarted too",
+    )
+    p.add_argument(
         "--retime",
         type=int,
         help="start each stage at the best of its warm start and the warm start run 1 to RETIME knot "
@@ -286,6 +299,10 @@ def resolve_config(args, task, mc):
         if args.restart_patience is not None
         else task_opts.get("restart_patience"),
         "restart_sigma": args.restart_sigma,
+        "restart_from": args.restart_from or task_opts.get("restart_from", "best"),
+        "restart_tol": args.restart_tol
+        if args.restart_tol is not None
+        else task_opts.get("restart_tol", 0.0),
         "retime": args.retime if args.retime is not None else task_opts.get("retime", 0),
         "fitness_options": _fitness_options(args, mc, preset.get("fitness", {}).get(task.name, {})),
     }
@@ -487,7 +504,8 @@ def main(task_name: str, description: str, argv=None) -> int:
         f"utility weights: position {fo.position_weight}, orientation {fo.orientation_weight}, "
         f"joints {fo.joint_weight}, final state +{fo.final_weight}, settle window +{fo.settle_weight}, tilt penalty {fo.tilt_penalty}, speed penalty {fo.speed_penalty}, contact penalty {fo.contact_penalty}; states sampled at {fo.sample}; sigma_max {config.sigma_max}; "
         f"stop when solved {config.stop_when_solved}; restart after {config.restart_patience} "
-        f"stalled generations; retime up to {config.retime} knot intervals"
+        f"stalled generations (a rise of more than {config.restart_tol}) from the "
+        f"{config.restart_from}; retime up to {config.retime} knot intervals"
     )
     if config.refine is not None:
         rc = config.refine

@@ -22,6 +22,7 @@ from mjx_curriculum.tasks import EnvParams, Task
 
 __all__ = [
     "ENV_FIELDS",
+    "RESTART_FROM",
     "SOLVED_CHECK_EVERY",
     "STRATEGIES",
     "CurriculumConfig",
@@ -41,6 +42,9 @@ ENV_FIELDS = tuple(f.name for f in dataclasses.fields(EnvParams))
 # Without checkpoint_every, how often stop_when_solved looks at the stage's best: one look (a
 # single rollout) per 10 generations costs little beside the 10 generations' rollouts.
 SOLVED_CHECK_EVERY = 10
+
+# Where a restart on stagnation puts the strategy's mean (CurriculumConfig.restart_from).
+RESTART_FROM = ("best", "start")
 
 
 def default_population(num_dims: int) -> int:
@@ -108,6 +112,16 @@ class CurriculumConfig:
         this many generations without a better best member; default none
         (never). The stage's generation budget is unchanged.
       restart_sigma: step size of a restart, knot units; default ``sigma``.
+      restart_from: where a restart puts the strategy's mean: ``"best"``
+        (default; the stage's best member so far) or ``"start"`` (the stage's
+        own start, its warm start or that start's best retiming: each restart
+        is then a fresh attempt from there, so a stage whose best is a local
+        optimum, e.g. lying on the box, is not restarted inside it), and
+        ``restart_patience`` then counts the generations since the attempt's
+        own best improved. The stage's best so far is kept either way.
+      restart_tol: utility by which the best must rise for the patience to
+        start again (default 0: any rise); with it, a search that creeps up a
+        local optimum by small steps is restarted too.
       retime: at each stage start, also evaluate the warm start run 1 to
         ``retime`` knot intervals (``T / N`` each) earlier or later
         (``mjx_curriculum.retime``), in one batch, and start the strategy at
@@ -141,6 +155,8 @@ class CurriculumConfig:
     stop_when_solved: bool = False
     restart_patience: int | None = None
     restart_sigma: float | None = None
+    restart_from: str = "best"
+    restart_tol: float = 0.0
     retime: int = 0
     refine: refine_lib.RefineConfig | None = None
     check: check_lib.CheckConfig | None = None
@@ -196,6 +212,10 @@ class CurriculumConfig:
             not isinstance(self.restart_patience, int) or self.restart_patience < 1
         ):
             raise ValueError(f"restart_patience must be an integer >= 1, got {self.restart_patience!r}")
+        if self.restart_from not in RESTART_FROM:
+            raise ValueError(f"unknown restart_from {self.restart_from!r}; valid: {', '.join(RESTART_FROM)}")
+        if not (math.isfinite(self.restart_tol) and self.restart_tol >= 0):
+            raise ValueError(f"restart_tol must be finite and >= 0, got {self.restart_tol}")
         if not isinstance(self.retime, int) or isinstance(self.retime, bool) or self.retime < 0:
             raise ValueError(f"retime must be an integer >= 0, got {self.retime!r}")
         if self.retime > self.num_points - 2:

@@ -9,7 +9,9 @@ fails when its best member is not a success; the run then stops unless
 ``continue_on_failure``. With ``restart_patience`` the strategy restarts inside
 a stage whenever its best has not improved for that many generations: mean at
 the stage's best member, step size back to ``restart_sigma`` (default
-``sigma``), covariance the identity, a fresh key. The baseline uses the same
+``sigma``), covariance the identity, a fresh key; with ``restart_from="start"``
+the mean goes back to the stage's start instead (a fresh attempt: a best that is a
+local optimum is not where it starts again). The baseline uses the same
 rule, and neither run gets more generations for it. With ``retime`` each
 stage's start is the best of its warm start and the warm start's retimings
 (``mjx_curriculum.retime``: the same knots run up to ``retime`` knot intervals
@@ -91,7 +93,14 @@ def _run(
     if checkpoint_dir is not None:
         # The check only measures: a resumed run may add or change it. Options added since, when
         # off, leave the fingerprint as it was before they existed: older run folders still resume.
-        searched = {k: v for k, v in config_dict.items() if k != "check" and not (k == "retime" and v == 0)}
+        searched = {
+            k: v
+            for k, v in config_dict.items()
+            if k != "check"
+            and not (k == "retime" and v == 0)
+            and not (k == "restart_from" and v == "best")
+            and not (k == "restart_tol" and v == 0)
+        }
         searched["fitness_options"] = {
             k: v
             for k, v in searched["fitness_options"].items()
@@ -109,7 +118,7 @@ def _run(
         # The warm start itself is the stage's first candidate, so a stage never ends worse than it began.
         key = jax.random.fold_in(root, stage)
         key, k_init = jax.random.split(key)
-        return {
+        carry = {
             "key": key,
             "es": search.start(
                 k_init, mean, search.covariance_of(previous), jnp.asarray(previous is not None)
@@ -119,6 +128,12 @@ def _run(
             "stall": jnp.int32(0),  # generations since the best last improved
             "restarts": jnp.int32(0),
         }
+        # Only when used: older checkpoints keep their carry's shape.
+        if config.restart_from == "start":
+            carry["start_x"] = jnp.asarray(mean, jnp.float32)
+        if search_lib.tracks_progress(config):
+            carry["patience_ref"] = jnp.asarray(mean_utility, jnp.float32)
+        return carry
 
     def utility_of(flat: jax.Array, env: EnvParams) -> float:
         return float(search.evaluate(jnp.reshape(flat, (1, *search.knot_shape)), env).utility[0])
@@ -203,7 +218,8 @@ def _run(
                     _stop()
                 stage = progress_state["stage"]
                 env = envs[stage]
-                stage_t0 = time.perf_counter()
+                # A resumed stage keeps the time it ran before the interruption (to its last save).
+                stage_t0 = time.perf_counter() - progress_state.get("stage_elapsed", 0.0)
                 m = None  # the evaluation of the best knots that decides the stage, once made
                 while progress_state["generation"] < generations:
                     gen = progress_state["generation"]
@@ -226,7 +242,7 @@ def _run(
                         if bool(m.success[0]):
                             break
                     if checkpointer is not None and progress_state["generation"] < generations:
-                        _save(checkpointer, carry, progress_state, timer, t0)
+                        _save(checkpointer, carry, progress_state, timer, t0, stage_t0)
                     if host.interrupted and progress_state["generation"] < generations:
                         _stop()  # after the save: the chunk's work is kept
                 best_knots = np.asarray(carry["best_x"]).reshape(search.knot_shape)
@@ -284,7 +300,9 @@ def _run(
                     carry = fresh_carry(
                         next_stage, warm, carry["es"], objective_of(warm, envs[next_stage], next_stage)
                     )
-                    progress_state.update(stage=next_stage, generation=0, best=[], mean=[], sigma=[])
+                    progress_state.update(
+                        stage=next_stage, generation=0, best=[], mean=[], sigma=[], stage_elapsed=0.0
+                    )
                 if checkpointer is not None:
                     _save(checkpointer, carry, progress_state, timer, t0)
                 if host.interrupted and not progress_state["done"]:
@@ -356,9 +374,11 @@ def _stop() -> None:
     raise KeyboardInterrupt
 
 
-def _save(checkpointer, carry, progress_state, timer, t0) -> None:
+def _save(checkpointer, carry, progress_state, timer, t0, stage_t0: float | None = None) -> None:
     state = dict(progress_state)
     state["wall_time"] = progress_state["wall_time"] + time.perf_counter() - t0
+    if stage_t0 is not None:  # inside a stage: what it has run so far, for a resumed stage's wall time
+        state["stage_elapsed"] = time.perf_counter() - stage_t0
     state["compile_time"] = progress_state["compile_time"] + timer.seconds
     checkpointer.save(_step_of(progress_state), carry, state)
 

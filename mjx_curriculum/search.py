@@ -26,7 +26,7 @@ from mjx_curriculum.config import STRATEGIES, CurriculumConfig
 from mjx_curriculum.results import Progress
 from mjx_curriculum.tasks import EnvParams, Task
 
-__all__ = ["CompileTimer", "Search", "episode_summary", "host", "refine_stage"]
+__all__ = ["CompileTimer", "Search", "episode_summary", "host", "refine_stage", "tracks_progress"]
 
 
 class Search:
@@ -113,17 +113,34 @@ class Search:
             best_x = jnp.where(improved, x[best], carry["best_x"])
             stall = jnp.where(improved, 0, carry["stall"] + 1)
             restarts = carry["restarts"]
+            from_start = self.config.restart_from == "start"
+            tol = self.config.restart_tol
+            if tracks_progress(self.config):
+                # Patience counts the generations since the best of this attempt last rose by more
+                # than ``restart_tol``: a search creeping up a local optimum is restarted too, and an
+                # attempt from the start still climbing toward the stage's best is not cut short.
+                ref = carry["patience_ref"]
+                progressed = utility[best] > ref + tol
+                stall = jnp.where(progressed, 0, carry["stall"] + 1)
+                ref = jnp.where(progressed, utility[best], ref)
             if self.config.restart_patience is not None:
-                # A stagnating search starts again around the best it found (it may have drifted away).
+                # A stagnating search starts again around the best it found (it may have drifted
+                # away), or from the stage's start: a fresh attempt that leaves a local optimum.
                 restart = stall >= self.config.restart_patience
+                anchor = carry["start_x"] if from_start else best_x
                 # A key of its own, derived so that runs without restarts keep their random stream.
-                fresh = self.strategy.init(jax.random.fold_in(k_tell, 1), best_x, self.restart_params)
+                fresh = self.strategy.init(jax.random.fold_in(k_tell, 1), anchor, self.restart_params)
                 new_state = jax.tree.map(
                     lambda f, s: jnp.where(restart, f, s).astype(s.dtype), fresh, new_state
                 )
                 stall = jnp.where(restart, 0, stall)
                 restarts = restarts + restart.astype(jnp.int32)
+                if tracks_progress(self.config):
+                    # From the start: a new attempt with no best yet. From the best: that best.
+                    stage_best = jnp.maximum(carry["best_utility"], utility[best])
+                    ref = jnp.where(restart, -jnp.inf if from_start else stage_best, ref)
             new = {
+                **carry,
                 "key": key,
                 "es": new_state,
                 "best_x": best_x,
@@ -131,6 +148,8 @@ class Search:
                 "stall": stall,
                 "restarts": restarts,
             }
+            if tracks_progress(self.config):
+                new["patience_ref"] = ref
             is_active = i < active
             carry = jax.tree.map(lambda u, v: jnp.where(is_active, u, v), new, carry)
             stats = (utility[best], jnp.mean(utility), jnp.mean(carry["es"].std))
@@ -138,6 +157,12 @@ class Search:
             return carry, stats
 
         return jax.lax.scan(generation, carry, jnp.arange(chunk))
+
+
+def tracks_progress(config: CurriculumConfig) -> bool:
+    """Whether the carry holds ``patience_ref``, the utility that the patience measures progress from
+    (not needed by the default rule, so older checkpoints keep their carry's shape)."""
+    return config.restart_from == "start" or config.restart_tol > 0
 
 
 class _Host:

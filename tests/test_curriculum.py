@@ -6,6 +6,7 @@ import signal
 import subprocess
 import sys
 import textwrap
+import time
 from pathlib import Path
 
 import jax.numpy as jnp
@@ -137,6 +138,9 @@ def test_strategies_by_name(tiny_task, strategy):
         ({"restart_patience": 0}, "restart_patience"),
         ({"restart_patience": 2.5}, "restart_patience"),
         ({"restart_sigma": -0.1}, "restart_sigma"),
+        ({"restart_from": "home"}, "restart_from"),
+        ({"restart_tol": -1.0}, "restart_tol"),
+        ({"restart_tol": float("nan")}, "restart_tol"),
         ({"restart_sigma": 0.5, "sigma_max": 0.3}, "restart_sigma"),
     ],
 )
@@ -236,6 +240,8 @@ def test_config_round_trips_through_json():
         population=8,
         restart_patience=5,
         restart_sigma=0.2,
+        restart_from="start",
+        restart_tol=0.5,
     )
     again = mc.CurriculumConfig.from_dict(json.loads(json.dumps(config.to_dict())))
     assert again == config
@@ -276,6 +282,48 @@ def test_restart_on_stagnation(tiny_task):
     # Without it, no restarts (and the tiny run above with the default matches earlier behaviour).
     plain = mc.run_curriculum(tiny_task, mc.CurriculumConfig(**dict(TINY, heights=(0.0,), generations=8)))
     assert plain.stages[0].restarts == 0
+
+
+def test_restart_from_start_begins_a_fresh_attempt(tiny_task):
+    # A restart step size so small that every member after a restart is the anchor itself: from the
+    # start, those generations score the start's utility; from the best, the best so far.
+    base = dict(TINY, heights=(0.0,), generations=10, sigma=0.3)
+    runs = {
+        where: mc.run_curriculum(
+            tiny_task,
+            mc.CurriculumConfig(**base, restart_patience=1, restart_sigma=1e-5, restart_from=where),
+        ).stages[0]
+        for where in ("start", "best")
+    }
+    s, b = runs["start"], runs["best"]
+    # Until the first restart both runs are one run (the same key stream, the same best so far).
+    running = np.maximum.accumulate(np.concatenate([[s.initial_utility], s.best_per_generation]))
+    n = int(np.argmax(s.best_per_generation <= running[:-1]))  # the first stalled generation
+    assert s.best_per_generation[n] <= running[n] and n < 9 and s.restarts >= 1
+    np.testing.assert_allclose(b.best_per_generation[: n + 1], s.best_per_generation[: n + 1], rtol=1e-6)
+    best_so_far = running[n + 1]
+    assert best_so_far > s.initial_utility + 0.1  # so "start" and "best" are told apart
+    # The generation after the restart samples around the start, or around the best so far.
+    np.testing.assert_allclose(s.best_per_generation[n + 1], s.initial_utility, atol=1e-2)
+    np.testing.assert_allclose(b.best_per_generation[n + 1], best_so_far, atol=1e-2)
+    assert s.best_utility >= best_so_far - 1e-3  # the stage's best is kept
+
+
+@pytest.mark.parametrize("where", ["best", "start"])
+def test_restart_tol_restarts_a_search_that_only_creeps(tiny_task, where):
+    # No rise can exceed a tolerance this large: the search restarts every `patience` generations
+    # whatever it finds (from the start, an attempt's first generation sets its reference, so one
+    # generation later); the stage's best is still kept.
+    base = dict(TINY, heights=(0.0,), generations=8, restart_patience=2, restart_sigma=0.05)
+    s = mc.run_curriculum(tiny_task, mc.CurriculumConfig(**base, restart_from=where, restart_tol=1e6)).stages[
+        0
+    ]
+    restarted = {"best": [1, 3, 5, 7], "start": [1, 4, 7]}[where]
+    assert s.restarts == len(restarted)
+    np.testing.assert_allclose(s.sigma_per_generation[restarted], 0.05, rtol=1e-5)
+    assert s.best_utility >= s.best_per_generation.max() - 1e-3
+    plain = mc.run_curriculum(tiny_task, mc.CurriculumConfig(**base, restart_from=where)).stages[0]
+    assert plain.restarts < 4
 
 
 def test_stop_when_solved(tiny_task):
@@ -383,6 +431,27 @@ def test_request_stop_ends_the_run_at_the_next_checkpoint(tiny_task, tmp_path):
     reference = mc.run_curriculum(tiny_task, config)
     for a, b in zip(result.stages, reference.stages, strict=True):
         np.testing.assert_array_equal(a.best_knots, b.best_knots)
+
+
+def test_a_resumed_stage_keeps_the_time_it_ran_before(tiny_task, tmp_path):
+    # The first run spends `pause` seconds inside stage 0 (in its progress callback), then stops;
+    # the resumed stage's wall time counts that time too, not only what ran after the resume.
+    config = mc.CurriculumConfig(**dict(TINY, heights=(0.0,), generations=6, checkpoint_every=2))
+    pause = 3.0
+
+    def slow_then_stop(p):
+        if p.generation == 1:
+            time.sleep(pause)
+        if p.generation == 3:
+            mc.request_stop()
+
+    with pytest.raises(KeyboardInterrupt):
+        mc.run_curriculum(tiny_task, config, checkpoint_dir=tmp_path / "c", progress=slow_then_stop)
+    t0 = time.perf_counter()
+    result = mc.run_curriculum(tiny_task, config, checkpoint_dir=tmp_path / "c")
+    after_resume = time.perf_counter() - t0
+    assert result.stages[0].wall_time >= pause
+    assert result.stages[0].wall_time >= after_resume + pause / 2
 
 
 def test_request_stop_between_runs_stops_the_next_before_its_first_chunk(tiny_task):
