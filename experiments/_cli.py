@@ -15,7 +15,7 @@ import os
 import sys
 from pathlib import Path
 
-from experiments._terminal import ProgressBar, install_stopper
+from experiments._terminal import ProgressBar, count_warnings, install_stopper, mujoco_log_to
 from experiments.presets import PRESETS, task_preset
 
 os.environ.setdefault("MUJOCO_GL", "egl")
@@ -531,32 +531,35 @@ def main(task_name: str, description: str, argv=None) -> int:
     bar = ProgressBar(population * fo.episodes * task.num_steps * task.n_substeps)
     curriculum = baseline = None
     stopper, restore = install_stopper(mc.request_stop)
-    try:
-        if not args.skip_curriculum:
-            curriculum = mc.run_curriculum(
-                task,
-                config,
-                checkpoint_dir=out / "checkpoints" / "curriculum",
-                progress=bar,
-                initial_knots=initial,
-            )
+    mujoco_log = out / "mujoco.log"
+    with mujoco_log_to(mujoco_log):
+        try:
+            if not args.skip_curriculum:
+                curriculum = mc.run_curriculum(
+                    task,
+                    config,
+                    checkpoint_dir=out / "checkpoints" / "curriculum",
+                    progress=bar,
+                    initial_knots=initial,
+                )
+                bar.close()
+            if not args.skip_baseline:
+                if stopper.count:  # asked during the curriculum's last chunk: don't start the baseline
+                    raise KeyboardInterrupt
+                baseline = mc.run_baseline(
+                    task, config, checkpoint_dir=out / "checkpoints" / "baseline", progress=bar
+                )
+                bar.close()
+        except KeyboardInterrupt:
             bar.close()
-        if not args.skip_baseline:
-            if stopper.count:  # asked during the curriculum's last chunk: don't start the baseline
-                raise KeyboardInterrupt
-            baseline = mc.run_baseline(
-                task, config, checkpoint_dir=out / "checkpoints" / "baseline", progress=bar
+            _report_mujoco_log(mujoco_log)
+            print(
+                f"\ninterrupted; checkpoints kept. Resume with:\n  python -m experiments.{task_name} --out {out} --resume",
+                file=sys.stderr,
             )
-            bar.close()
-    except KeyboardInterrupt:
-        bar.close()
-        print(
-            f"\ninterrupted; checkpoints kept. Resume with:\n  python -m experiments.{task_name} --out {out} --resume",
-            file=sys.stderr,
-        )
-        return 130
-    finally:
-        restore()
+            return 130
+        finally:
+            restore()
     report.write_metrics(out, task.name, jax.devices()[0].device_kind, curriculum, baseline)
     runs = " vs ".join(
         n for n, r in (("curriculum", curriculum), ("direct CMA-ES", baseline)) if r is not None
@@ -574,7 +577,17 @@ def main(task_name: str, description: str, argv=None) -> int:
             print(report.summary_table(result))
             print()
     print(f"wrote {', '.join(files)} to {out}")
+    _report_mujoco_log(mujoco_log)
     return 0
+
+
+def _report_mujoco_log(path: Path) -> None:
+    n = count_warnings(path)
+    if n:
+        print(
+            f"MuJoCo logged {n} warnings to {path} (members whose simulation diverged; they rank last)",
+            file=sys.stderr,
+        )
 
 
 import numpy as np  # noqa: E402  (after the MUJOCO_GL default is set)

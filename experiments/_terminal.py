@@ -1,19 +1,21 @@
 """What the experiments show on the terminal and how they answer Ctrl-C.
 
-A progress bar (tqdm on a terminal, plain lines otherwise) and the two-step stop:
+A progress bar (tqdm on a terminal, plain lines otherwise), the two-step stop:
 the first SIGINT or SIGTERM asks the search to stop at its next checkpoint, a
-second stops at once.
+second stops at once, and MuJoCo's log sent to the run folder instead of the
+terminal.
 """
 
 from __future__ import annotations
 
+import contextlib
 import os
 import signal
 import sys
 import threading
 import time
 
-__all__ = ["ProgressBar", "Stopper", "install_stopper"]
+__all__ = ["ProgressBar", "Stopper", "count_warnings", "install_stopper", "mujoco_log_to"]
 
 
 class ProgressBar:
@@ -98,3 +100,33 @@ def install_stopper(request_stop):
         request_stop(False)  # a request that came after the last run's last check
 
     return stopper, restore
+
+
+@contextlib.contextmanager
+def mujoco_log_to(path):
+    """Send MuJoCo's log to the file ``path`` (appended) instead of the console, for the block.
+
+    A search samples members whose simulation diverges (they rank last); C MuJoCo warns once
+    for each, from every rollout thread, which would bury the progress bar.
+    """
+    import mujoco
+
+    before = mujoco.MjLogConfig.get()
+    config = mujoco.MjLogConfig.get()
+    config.logto_console = False
+    config.logto_file = True
+    config.logfile = str(path)
+    mujoco.MjLogConfig.set(config)
+    try:
+        yield
+    finally:
+        mujoco.MjLogConfig.set(before)
+
+
+def count_warnings(path) -> int:
+    """How many warnings MuJoCo wrote to the log file ``path`` (0 when there is none)."""
+    try:
+        with open(path, errors="replace") as f:
+            return sum(line.startswith("WARNING") for line in f)
+    except FileNotFoundError:
+        return 0

@@ -379,3 +379,32 @@ def test_no_opengl_is_a_warning_not_a_failure(tmp_path, monkeypatch, capsys):
     assert "warning: no curriculum video" in err and "No module named 'OpenGL'" in err and "--no-video" in err
     assert (out / "metrics.json").is_file() and (out / "curves.png").is_file()
     assert not list(out.glob("*.gif"))
+
+
+def test_mujoco_log_goes_to_the_run_folder_not_the_terminal(tmp_path, capfd):
+    import mujoco
+
+    m = mujoco.MjModel.from_xml_string(
+        "<mujoco><worldbody><body><freejoint/><geom size='.1'/></body></worldbody></mujoco>"
+    )
+
+    def diverge():  # a huge velocity: MuJoCo warns and resets the state
+        d = mujoco.MjData(m)
+        d.qvel[:] = 1e30
+        mujoco.mj_step(m, d)
+
+    log = tmp_path / "mujoco.log"
+    was = mujoco.MjLogConfig.get().logto_console
+    with _terminal.mujoco_log_to(log):
+        diverge()
+        diverge()
+    quiet = capfd.readouterr()
+    assert "WARNING" not in quiet.out + quiet.err
+    assert _terminal.count_warnings(log) == 2
+    assert "Nan, Inf or huge value" in log.read_text()
+    # Afterwards the console gets MuJoCo's log again, as before the block.
+    assert mujoco.MjLogConfig.get().logto_console == was
+    diverge()
+    loud = capfd.readouterr()
+    assert ("WARNING" in loud.out + loud.err) == was
+    assert _terminal.count_warnings(tmp_path / "none.log") == 0
