@@ -13,7 +13,9 @@ budget and population. Rows hold solved, failed stage, wall and compile time;
 the table at the end, and ``--plot``, give the success rate against the
 population. Rows already in ``--out`` are kept and not run again, and
 checkpoints go under ``--checkpoints``, so an interrupted run resumes (Ctrl-C
-stops at the next checkpoint; the same command goes on).
+stops at the next checkpoint; the same command goes on). MuJoCo's own warnings
+(members whose simulation diverged) go to ``--out`` with the suffix
+``.mujoco.log``, not to the terminal.
 """
 
 from __future__ import annotations
@@ -153,79 +155,88 @@ def main(argv=None) -> int:
     }
     options = {"preset": args.preset, "flags": flags, "backend": args.backend}
     stopper, restore = _terminal.install_stopper(mc.request_stop)
-    try:
-        for pop, gens in args.settings:
-            for seed in args.seeds:
-                task, config = resolve(args.task, args.preset, pop, gens, seed, args.backend, flags)
-                runs = [("curriculum", mc.run_curriculum)] + (
-                    [("baseline", mc.run_baseline)] if args.baseline else []
-                )
-                for name, fn in runs:
-                    if (name, pop, gens, seed) in done:
-                        continue
-                    if stopper.count:  # asked as the last run ended: start no other
-                        raise KeyboardInterrupt
-                    ckpt = None
-                    if args.checkpoints is not None:
-                        ckpt = args.checkpoints / f"{task.name}-{name}-{pop}x{gens}-s{seed}"
-                    print(f"{name}: population {pop}, {gens} generations per stage, seed {seed}", flush=True)
-                    t0 = time.perf_counter()
-                    result = fn(task, config, checkpoint_dir=ckpt, progress=printer(args.print_every))
-                    elapsed = time.perf_counter() - t0
-                    summary = result.summary()
-                    last = result.stages[-1]
-                    row = {
-                        "run": name,
-                        "task": task.name,
-                        "population": pop,
-                        "generations": gens,
-                        "generations_run": [s.generations for s in result.stages],
-                        "seed": seed,
-                        "solved": result.solved,
-                        "failed_stage": result.failed_stage,
-                        "completed_stages": len(result.stages),
-                        "planned_stages": result.planned_stages,
-                        "wall_time_s": result.wall_time,
-                        "this_process_s": elapsed,
-                        "compile_time_s": result.compile_time,
-                        "env_steps": result.env_steps,
-                        "final_goal_distance": last.goal_distance,
-                        "final_max_height": last.max_height,
-                        "final_utility": last.best_utility,
-                        "backend": result.backend,
-                        "device_kind": jax.devices()[0].device_kind,
-                        "config": config.to_dict(),
-                        "max_body_contact": None
-                        if task.max_body_contact == float("inf")
-                        else task.max_body_contact,
-                        "stages": summary["stages"],
-                        "best_knots": last.best_knots.tolist(),
-                    }
-                    rows.append(row)
-                    print(
-                        f"  -> solved={row['solved']} failed_stage={row['failed_stage']} "
-                        f"wall={row['wall_time_s']:.1f}s compile={row['compile_time_s']:.1f}s "
-                        f"goal_distance={row['final_goal_distance']:.3f}",
-                        flush=True,
+    # Diverging members make C MuJoCo warn from every rollout thread: to a file beside --out.
+    args.out.parent.mkdir(parents=True, exist_ok=True)
+    mujoco_log = args.out.with_suffix(".mujoco.log")
+    with _terminal.mujoco_log_to(mujoco_log):
+        try:
+            for pop, gens in args.settings:
+                for seed in args.seeds:
+                    task, config = resolve(args.task, args.preset, pop, gens, seed, args.backend, flags)
+                    runs = [("curriculum", mc.run_curriculum)] + (
+                        [("baseline", mc.run_baseline)] if args.baseline else []
                     )
-                    args.out.parent.mkdir(parents=True, exist_ok=True)
-                    doc = {
-                        "machine": machine,
-                        "options": options,
-                        "rows": rows,
-                        "success": success_table(rows),
-                    }
-                    args.out.write_text(json.dumps(doc, indent=1))
-    except KeyboardInterrupt:
-        kept = (
-            f"checkpoints in {args.checkpoints}"
-            if args.checkpoints
-            else "no --checkpoints: the run in flight is lost"
-        )
-        print(f"\ninterrupted; rows so far in {args.out}, {kept}; the same command resumes", file=sys.stderr)
-        return 130
-    finally:
-        restore()
+                    for name, fn in runs:
+                        if (name, pop, gens, seed) in done:
+                            continue
+                        if stopper.count:  # asked as the last run ended: start no other
+                            raise KeyboardInterrupt
+                        ckpt = None
+                        if args.checkpoints is not None:
+                            ckpt = args.checkpoints / f"{task.name}-{name}-{pop}x{gens}-s{seed}"
+                        print(
+                            f"{name}: population {pop}, {gens} generations per stage, seed {seed}", flush=True
+                        )
+                        t0 = time.perf_counter()
+                        result = fn(task, config, checkpoint_dir=ckpt, progress=printer(args.print_every))
+                        elapsed = time.perf_counter() - t0
+                        summary = result.summary()
+                        last = result.stages[-1]
+                        row = {
+                            "run": name,
+                            "task": task.name,
+                            "population": pop,
+                            "generations": gens,
+                            "generations_run": [s.generations for s in result.stages],
+                            "seed": seed,
+                            "solved": result.solved,
+                            "failed_stage": result.failed_stage,
+                            "completed_stages": len(result.stages),
+                            "planned_stages": result.planned_stages,
+                            "wall_time_s": result.wall_time,
+                            "this_process_s": elapsed,
+                            "compile_time_s": result.compile_time,
+                            "env_steps": result.env_steps,
+                            "final_goal_distance": last.goal_distance,
+                            "final_max_height": last.max_height,
+                            "final_utility": last.best_utility,
+                            "backend": result.backend,
+                            "device_kind": jax.devices()[0].device_kind,
+                            "config": config.to_dict(),
+                            "max_body_contact": None
+                            if task.max_body_contact == float("inf")
+                            else task.max_body_contact,
+                            "stages": summary["stages"],
+                            "best_knots": last.best_knots.tolist(),
+                        }
+                        rows.append(row)
+                        print(
+                            f"  -> solved={row['solved']} failed_stage={row['failed_stage']} "
+                            f"wall={row['wall_time_s']:.1f}s compile={row['compile_time_s']:.1f}s "
+                            f"goal_distance={row['final_goal_distance']:.3f}",
+                            flush=True,
+                        )
+                        args.out.parent.mkdir(parents=True, exist_ok=True)
+                        doc = {
+                            "machine": machine,
+                            "options": options,
+                            "rows": rows,
+                            "success": success_table(rows),
+                        }
+                        args.out.write_text(json.dumps(doc, indent=1))
+        except KeyboardInterrupt:
+            kept = (
+                f"checkpoints in {args.checkpoints}"
+                if args.checkpoints
+                else "no --checkpoints: the run in flight is lost"
+            )
+            print(
+                f"\ninterrupted; rows so far in {args.out}, {kept}; the same command resumes", file=sys.stderr
+            )
+            _terminal.report_mujoco_log(mujoco_log)
+            return 130
+        finally:
+            restore()
     table = success_table(rows)
     print(f"{'run':<11} {'population':>10} {'seeds':>5} {'solved':>6} {'rate':>5} {'median s':>9}")
     for t in table:
@@ -239,6 +250,7 @@ def main(argv=None) -> int:
         )
         print(f"wrote {args.plot}")
     print(f"wrote {args.out}")
+    _terminal.report_mujoco_log(mujoco_log)
     return 0
 
 

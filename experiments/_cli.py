@@ -15,7 +15,7 @@ import os
 import sys
 from pathlib import Path
 
-from experiments._terminal import ProgressBar, count_warnings, install_stopper, mujoco_log_to
+from experiments._terminal import ProgressBar, install_stopper, mujoco_log_to, report_mujoco_log
 from experiments.presets import PRESETS, task_preset
 
 os.environ.setdefault("MUJOCO_GL", "egl")
@@ -552,7 +552,7 @@ def main(task_name: str, description: str, argv=None) -> int:
                 bar.close()
         except KeyboardInterrupt:
             bar.close()
-            _report_mujoco_log(mujoco_log)
+            report_mujoco_log(mujoco_log)
             print(
                 f"\ninterrupted; checkpoints kept. Resume with:\n  python -m experiments.{task_name} --out {out} --resume",
                 file=sys.stderr,
@@ -577,17 +577,8 @@ def main(task_name: str, description: str, argv=None) -> int:
             print(report.summary_table(result))
             print()
     print(f"wrote {', '.join(files)} to {out}")
-    _report_mujoco_log(mujoco_log)
+    report_mujoco_log(mujoco_log)
     return 0
-
-
-def _report_mujoco_log(path: Path) -> None:
-    n = count_warnings(path)
-    if n:
-        print(
-            f"MuJoCo logged {n} warnings to {path} (members whose simulation diverged; they rank last)",
-            file=sys.stderr,
-        )
 
 
 import numpy as np  # noqa: E402  (after the MUJOCO_GL default is set)

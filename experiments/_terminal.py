@@ -15,7 +15,14 @@ import sys
 import threading
 import time
 
-__all__ = ["ProgressBar", "Stopper", "count_warnings", "install_stopper", "mujoco_log_to"]
+__all__ = [
+    "ProgressBar",
+    "Stopper",
+    "count_warnings",
+    "install_stopper",
+    "mujoco_log_to",
+    "report_mujoco_log",
+]
 
 
 class ProgressBar:
@@ -130,3 +137,13 @@ def count_warnings(path) -> int:
             return sum(line.startswith("WARNING") for line in f)
     except FileNotFoundError:
         return 0
+
+
+def report_mujoco_log(path) -> None:
+    """One line on stderr saying how many warnings MuJoCo wrote to ``path``; nothing when none."""
+    n = count_warnings(path)
+    if n:
+        print(
+            f"MuJoCo logged {n} warnings to {path} (members whose simulation diverged; they rank last)",
+            file=sys.stderr,
+        )

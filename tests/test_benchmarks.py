@@ -89,6 +89,34 @@ def test_time_to_solve_tiny(tmp_path):
     assert len(json.loads(out.read_text())["rows"]) == 8
 
 
+def test_time_to_solve_sends_mujoco_warnings_to_a_file(tmp_path, monkeypatch, capfd):
+    import mujoco
+
+    import mjx_curriculum as mc
+
+    real = mc.run_curriculum
+
+    def warns(*a, **k):  # a diverging simulation inside the run, as a diverging member's
+        m = mujoco.MjModel.from_xml_string(
+            "<mujoco><worldbody><body><freejoint/><geom size='.1'/></body></worldbody></mujoco>"
+        )
+        d = mujoco.MjData(m)
+        d.qvel[:] = 1e30
+        mujoco.mj_step(m, d)
+        return real(*a, **k)
+
+    monkeypatch.setattr(mc, "run_curriculum", warns)
+    out = tmp_path / "s.json"
+    args = ["--task", "half_cheetah_jump", "--settings", "3x1", "--backend", "native"]
+    args += ["--flags", "--heights 0.0 --duration 0.05 --no-check", "--out", str(out)]
+    assert time_to_solve.main(args) == 0
+    seen = capfd.readouterr()
+    log = tmp_path / "s.mujoco.log"
+    assert "Nan, Inf or huge value" in log.read_text()
+    assert "WARNING" not in seen.out + seen.err
+    assert f"MuJoCo logged 1 warnings to {log}" in seen.err
+
+
 def test_time_to_solve_stops_on_request_and_resumes(tmp_path, monkeypatch, capsys):
     import mjx_curriculum as mc
     from mjx_curriculum import search as search_lib
