@@ -216,7 +216,6 @@ def main(argv=None) -> int:
                             f"goal_distance={row['final_goal_distance']:.3f}",
                             flush=True,
                         )
-                        args.out.parent.mkdir(parents=True, exist_ok=True)
                         doc = {
                             "machine": machine,
                             "options": options,
