@@ -91,3 +91,20 @@ def compiled_names(caplog):
 
     yield names
     jax.config.update("jax_log_compiles", previous)
+
+
+@pytest.fixture(scope="session")
+def mujoco_warning():
+    """A function that makes C MuJoCo log one warning, as a diverging member's simulation does."""
+    import mujoco
+
+    m = mujoco.MjModel.from_xml_string(
+        "<mujoco><worldbody><body><freejoint/><geom size='.1'/></body></worldbody></mujoco>"
+    )
+
+    def diverge():  # a huge velocity: MuJoCo warns and resets the state
+        d = mujoco.MjData(m)
+        d.qvel[:] = 1e30
+        mujoco.mj_step(m, d)
+
+    return diverge

@@ -89,20 +89,13 @@ def test_time_to_solve_tiny(tmp_path):
     assert len(json.loads(out.read_text())["rows"]) == 8
 
 
-def test_time_to_solve_sends_mujoco_warnings_to_a_file(tmp_path, monkeypatch, capfd):
-    import mujoco
-
+def test_time_to_solve_sends_mujoco_warnings_to_a_file(tmp_path, monkeypatch, capfd, mujoco_warning):
     import mjx_curriculum as mc
 
     real = mc.run_curriculum
 
     def warns(*a, **k):  # a diverging simulation inside the run, as a diverging member's
-        m = mujoco.MjModel.from_xml_string(
-            "<mujoco><worldbody><body><freejoint/><geom size='.1'/></body></worldbody></mujoco>"
-        )
-        d = mujoco.MjData(m)
-        d.qvel[:] = 1e30
-        mujoco.mj_step(m, d)
+        mujoco_warning()
         return real(*a, **k)
 
     monkeypatch.setattr(mc, "run_curriculum", warns)

@@ -381,18 +381,10 @@ def test_no_opengl_is_a_warning_not_a_failure(tmp_path, monkeypatch, capsys):
     assert not list(out.glob("*.gif"))
 
 
-def test_mujoco_log_goes_to_the_run_folder_not_the_terminal(tmp_path, capfd):
+def test_mujoco_log_goes_to_the_run_folder_not_the_terminal(tmp_path, capfd, mujoco_warning):
     import mujoco
 
-    m = mujoco.MjModel.from_xml_string(
-        "<mujoco><worldbody><body><freejoint/><geom size='.1'/></body></worldbody></mujoco>"
-    )
-
-    def diverge():  # a huge velocity: MuJoCo warns and resets the state
-        d = mujoco.MjData(m)
-        d.qvel[:] = 1e30
-        mujoco.mj_step(m, d)
-
+    diverge = mujoco_warning
     log = tmp_path / "mujoco.log"
     was = mujoco.MjLogConfig.get().logto_console
     with _terminal.mujoco_log_to(log):
