@@ -436,6 +436,18 @@ def _media(out: Path, name: str, result, fitness, task, mc) -> list[str]:
     fps = 25
     stride = max(1, round(1 / (fps * task.control_dt)))
     m = fitness.metrics(np.asarray(stage.best_knots)[None], env, trajectory=True, stride=stride)
+    tag = f"{name}_stage{stage.index}"
+    # The pictures' own states and the controls that made them, for a viewer replay
+    # (mjx_curriculum.check.replay_controls); written before rendering, which may fail.
+    np.savez(
+        out / f"{tag}_rollout.npz",
+        qpos=np.asarray(m.trajectory[0]),
+        ctrl=np.asarray(m.controls[0]),
+        frame_dt=np.float64(stride * task.control_dt),
+        control_dt=np.float64(task.control_dt),
+        **{f"env_{k}": np.float64(v) for k, v in stage.env.items()},
+    )
+    files = [f"{tag}_rollout.npz"]
     try:
         frames = render.render_frames(task, np.asarray(m.trajectory[0]), env)
     except Exception as e:  # no OpenGL here: the run's results stand, only its pictures are missing
@@ -444,11 +456,10 @@ def _media(out: Path, name: str, result, fitness, task, mc) -> list[str]:
             f"({type(e).__name__}: {e}); MUJOCO_GL={os.environ.get('MUJOCO_GL')}, or pass --no-video",
             file=sys.stderr,
         )
-        return []
-    tag = f"{name}_stage{stage.index}"
+        return files
     render.save_gif(frames, out / f"{tag}.gif", fps)
     render.filmstrip(frames, out / f"{tag}_filmstrip.png")
-    return [f"{tag}.gif", f"{tag}_filmstrip.png"]
+    return [*files, f"{tag}.gif", f"{tag}_filmstrip.png"]
 
 
 def main(task_name: str, description: str, argv=None) -> int:

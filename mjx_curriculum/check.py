@@ -17,6 +17,11 @@ the measurement that each stage's best (and the baseline's) gets when
   runs with different seeds or objectives are checked on the same episodes.
 
 Both use the run's utility options and the task's success test.
+
+:func:`replay_controls` is the replay for a viewer: the controls one
+evaluation applied (``Fitness.metrics(..., trajectory=True).controls``) stepped
+again through a plain float64 ``mj_step`` loop. For a native-backend
+evaluation it repeats that evaluation's states exactly.
 """
 
 from __future__ import annotations
@@ -29,11 +34,11 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
+from mjx_curriculum import _native, robust
 from mjx_curriculum import fitness as fitness_lib
-from mjx_curriculum import robust
 from mjx_curriculum.tasks import EnvParams, Task
 
-__all__ = ["CheckConfig", "make_check"]
+__all__ = ["CheckConfig", "make_check", "replay_controls"]
 
 # Keeps the check's draws apart from the search's (seed-derived) episode keys.
 _KEY_SALT = 0x636865
@@ -151,3 +156,33 @@ def make_check(
         return out
 
     return check
+
+
+def replay_controls(task: Task, controls: Any, env: EnvParams | float = 0.0) -> np.ndarray:
+    """Step ``controls`` through C MuJoCo (float64) from the task's home keyframe.
+
+    Args:
+      task: the task the controls were made for.
+      controls: ``(steps, nu)`` actuator controls, one row per control step
+        (each held for ``task.n_substeps`` physics steps), such as one member's
+        ``Fitness.metrics(..., trajectory=True).controls``.
+      env: the environment (a box height in m, or an ``EnvParams``).
+
+    Returns:
+      qpos ``(steps + 1, nq)`` float64, the initial state first: the states a
+      viewer shows. On the native backend they equal the evaluation's own
+      ``Metrics.trajectory`` (float32) bit for bit; an MJX evaluation's controls
+      replayed here are a different simulation (float64 C against float32 MJX)
+      and a chaotic jump may end elsewhere.
+    """
+    ctrl = np.asarray(controls)
+    nu = task.mj_model.nu
+    if ctrl.ndim != 2 or ctrl.shape[1] != nu:
+        raise ValueError(f"controls must have shape (steps, {nu}), got {ctrl.shape}")
+    if not np.issubdtype(ctrl.dtype, np.floating) or not np.all(np.isfinite(ctrl)):
+        raise ValueError("controls must be finite floating-point numbers")
+    env = EnvParams.of(env)
+    task.check_env(env)
+    # The fitness passes the environment as float32: a box 6e-9 m taller is already another jump.
+    env = EnvParams(*(float(np.float32(getattr(env, f.name))) for f in dataclasses.fields(env)))
+    return _native.mj_step_qpos(task, ctrl, env=env)

@@ -59,7 +59,12 @@ class Metrics(NamedTuple):
     (``task.settle_time``), m/s; ``body_contact_time`` how long the torso
     body's geoms (``task.body_geoms``) touched the box, s (control steps within
     ``tasks.BODY_CONTACT_GAP`` of it: ``Task.body_box_gap``);
-    ``trajectory`` is ``(pop, frames, nq)`` qpos when requested, else ``None``.
+    ``trajectory`` is ``(pop, frames, nq)`` qpos when requested, else ``None``;
+    ``controls``, with it, ``(pop, steps, nu)`` the actuator controls the rollout
+    applied at each control step (rad for the position servos; a member with
+    non-finite knots holds the home pose), the same bits that produced
+    ``trajectory``: on the native backend, :func:`mjx_curriculum.check.replay_controls`
+    of them repeats ``trajectory`` exactly in C MuJoCo.
     """
 
     utility: jax.Array
@@ -75,6 +80,7 @@ class Metrics(NamedTuple):
     end_speed: jax.Array
     body_contact_time: jax.Array
     trajectory: jax.Array | None = None
+    controls: jax.Array | None = None
 
 
 class EpisodeMetrics(NamedTuple):
@@ -193,7 +199,14 @@ class Fitness:
         trajectory: bool = False,
         stride: int = 1,
     ) -> Metrics:
-        """Utility and diagnostics of the nominal episode; with ``trajectory=True`` also qpos every ``stride`` steps."""
+        """Utility and diagnostics of the nominal episode.
+
+        With ``trajectory=True`` also qpos every ``stride`` control steps and the
+        controls applied (``Metrics.trajectory``, ``Metrics.controls``): the states
+        and inputs of this very evaluation. Render and replay from these, not from
+        controls decoded again elsewhere: a control that differs in its last bit can
+        end a chaotic jump somewhere else (docs/fitness.md).
+        """
         env = EnvParams.of(env)
         self.task.check_env(env)
         if not (isinstance(stride, int) and stride >= 1):
@@ -201,6 +214,8 @@ class Fitness:
         ctrl, bad_knots, mesh, pop = self._controls(knots)
         acc, final_qpos, traj = self._rollout(ctrl, env, trajectory, stride)
         metrics = self._finish(acc._replace(bad=acc.bad | bad_knots), final_qpos, traj)
+        if trajectory:
+            metrics = metrics._replace(controls=ctrl)
         if mesh is not None:
             metrics = jax.tree.map(lambda x: sharding.shard_population(x, mesh)[:pop], metrics)
         return metrics

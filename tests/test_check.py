@@ -152,3 +152,48 @@ def test_curriculum_and_baseline_share_one_compiled_check(short_cheetah, compile
     mc.run_baseline(short_cheetah, config)
     names = compiled_names()
     assert names.count("jit(episode_metrics)") == 1, names
+
+
+def test_scored_controls_replay_exactly_in_c_mujoco(native_fitness, short_laikago):
+    fitness, metrics = native_fitness
+    knots = np.array(0.3 * jax.random.normal(jax.random.PRNGKey(7), (3, 20, 6)), np.float32)
+    knots[2, 4, 1] = np.nan  # a diverged member holds the home pose
+    m = metrics(knots, 0.1)
+    assert m.controls.shape == (3, short_laikago.num_steps, short_laikago.mj_model.nu)
+    for i in range(2):
+        qpos = mc.check.replay_controls(short_laikago, np.asarray(m.controls[i]), 0.1)
+        assert qpos.shape == m.trajectory.shape[1:] and qpos.dtype == np.float64
+        np.testing.assert_array_equal(qpos.astype(np.float32), np.asarray(m.trajectory[i]))
+    home = np.broadcast_to(np.float32(short_laikago.home_ctrl), m.controls.shape[1:])
+    np.testing.assert_array_equal(np.asarray(m.controls[2]), home)
+    assert fitness.metrics(knots[:1], 0.1).controls is None  # only with the trajectory
+
+
+def test_a_found_vault_replays_exactly_over_the_whole_episode(laikago):
+    # A 0.40 m jump found by the native backend (docs/RESULTS.md): over 4 s of contacts a box
+    # 6e-9 m off (0.40 in float64 against float32) already ends elsewhere, so the replay must
+    # see the environment exactly as the fitness did.
+    path = "benchmarks/results/laikago_h100host_native_256_retime_maxcontact0.1_0.40m_knots.npz"
+    with np.load(path) as z:
+        knots = z["curriculum_stage0_best_knots"][None].astype(np.float32)
+    fitness = mc.make_fitness(laikago, 20, "native")
+    m = jax.jit(lambda k: fitness.metrics(k, 0.40, trajectory=True, stride=20))(knots)
+    assert bool(m.success[0])
+    qpos = mc.check.replay_controls(laikago, np.asarray(m.controls[0]), 0.40)
+    np.testing.assert_array_equal(qpos[::20].astype(np.float32), np.asarray(m.trajectory[0]))
+    assert bool(laikago.trajectory_success(qpos))
+
+
+@pytest.mark.parametrize(
+    "controls, env, match",
+    [
+        (np.zeros((10, 11)), 0.1, r"shape \(steps, 12\)"),
+        (np.zeros((2, 10, 12)), 0.1, r"shape \(steps, 12\)"),
+        (np.full((10, 12), np.nan), 0.1, "finite"),
+        (np.zeros((10, 12), np.int32), 0.1, "floating"),
+        (np.zeros((10, 12)), -0.1, "box_height"),
+    ],
+)
+def test_replay_controls_rejects_bad_input(short_laikago, controls, env, match):
+    with pytest.raises(ValueError, match=match):
+        mc.check.replay_controls(short_laikago, controls, env)

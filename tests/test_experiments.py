@@ -1,3 +1,4 @@
+import dataclasses
 import json
 import os
 import signal
@@ -6,6 +7,7 @@ import jsonschema
 import numpy as np
 import pytest
 
+import mjx_curriculum as mc
 from experiments import _cli, _terminal, presets
 from mjx_curriculum import report
 
@@ -45,6 +47,8 @@ def test_end_to_end_outputs(run_folder):
         f"curriculum_stage{shown}_filmstrip.png",
         "baseline_stage0.gif",
         "baseline_stage0_filmstrip.png",
+        f"curriculum_stage{shown}_rollout.npz",
+        "baseline_stage0_rollout.npz",
     ]:
         assert (run_folder / name).is_file(), name
         assert (run_folder / name).stat().st_size > 0
@@ -57,6 +61,15 @@ def test_end_to_end_outputs(run_folder):
         assert s["check"]["perturbed"]["episodes"] == 16
     knots = np.load(run_folder / "best_knots.npz")
     assert knots["curriculum_stage0_best_knots"].shape == (20, 6)
+    # The pictures' states and controls: a native run's controls replay them exactly in C MuJoCo.
+    task = dataclasses.replace(mc.tasks.get("laikago_jump"), duration=0.2)
+    for name in (f"curriculum_stage{shown}", "baseline_stage0"):
+        with np.load(run_folder / f"{name}_rollout.npz") as z:
+            stride = round(float(z["frame_dt"]) / float(z["control_dt"]))
+            assert z["ctrl"].shape == (task.num_steps, 12)
+            env = mc.EnvParams(**{k[4:]: float(z[k]) for k in z.files if k.startswith("env_")})
+            qpos = mc.check.replay_controls(task, z["ctrl"], env)
+            np.testing.assert_array_equal(qpos[::stride].astype(np.float32), z["qpos"])
     config = json.loads((run_folder / "config.json").read_text())
     assert config["config"]["population"] == 8
 
@@ -379,6 +392,7 @@ def test_no_opengl_is_a_warning_not_a_failure(tmp_path, monkeypatch, capsys):
     assert "warning: no curriculum video" in err and "No module named 'OpenGL'" in err and "--no-video" in err
     assert (out / "metrics.json").is_file() and (out / "curves.png").is_file()
     assert not list(out.glob("*.gif"))
+    assert len(list(out.glob("curriculum_stage*_rollout.npz"))) == 1  # the data needs no OpenGL
 
 
 def test_mujoco_log_goes_to_the_run_folder_not_the_terminal(tmp_path, capfd, mujoco_warning):

@@ -32,6 +32,10 @@ def test_shapes_and_backend(mjx_fitness):
     assert m.final_position.shape == (4, 3)
     assert m.trajectory.shape == (4, fitness.task.num_steps + 1, 19)
     assert bool(jnp.all(jnp.isfinite(m.utility)))
+    # The controls applied are the knots' decode, whichever backend.
+    assert m.controls.shape == (4, fitness.task.num_steps, 12)
+    expected = fitness.task.action_to_ctrl(mc.decode(fitness.basis, smooth_knots(jax.random.PRNGKey(0), 4)))
+    np.testing.assert_allclose(m.controls, expected, atol=1e-6)
 
 
 def test_mjx_matches_c_mujoco_step_by_step(mjx_fitness, short_laikago):
