@@ -8,9 +8,12 @@ Open-loop, contact-rich jumps are chaotic: a difference in the last bit of one
 control or one contact force can end the jump elsewhere. This measures how
 often the same knots give the same outcome: ``--repeats`` evaluations alone
 (a population of one), ``--repeats`` evaluations as member 0 of a population of
-``--batch`` (the other members random, as in a search), and one plain float64
-``mj_step`` replay (its controls decoded once more, outside ``jit``). For each: utility, success and final torso position, and
-the count of distinct outcomes. Writes JSON; asserts nothing.
+``--batch`` (the other members random, as in a search), one plain float64
+``mj_step`` replay (its controls decoded once more, outside ``jit``, the box
+height in float64), and, with the native backend, one ``mj_step`` replay of the
+controls a native evaluation applied (``mjx_curriculum.check.replay_controls``:
+it should repeat that evaluation exactly). For each: utility, success and final
+torso position, and the count of distinct outcomes. Writes JSON; asserts nothing.
 """
 
 from __future__ import annotations
@@ -118,6 +121,21 @@ def main(argv=None) -> int:
     }
     result["float64_mj_step"] = c_row
     print(f"float64 mj_step          success {c_row['success']} final {c_row['final_position']}")
+    if "native" in args.backends:
+        fitness = mc.make_fitness(task, knots.shape[0], "native", options=options)
+        m = jax.jit(lambda k: fitness.metrics(k, args.height, trajectory=True))(knots[None])
+        qpos = mc.check.replay_controls(task, np.asarray(m.controls[0]), args.height)
+        scored = np.asarray(m.trajectory[0])
+        s_row = {
+            "success": bool(task.trajectory_success(qpos)),
+            "final_position": np.round(np.asarray(task.torso_position(qpos[-1]), np.float64), 4).tolist(),
+            "max_abs_qpos_difference": float(np.max(np.abs(qpos.astype(np.float32) - scored))),
+        }
+        result["scored_controls_mj_step"] = s_row
+        print(
+            f"scored controls mj_step  success {s_row['success']} final {s_row['final_position']} "
+            f"max |qpos - native evaluation's| {s_row['max_abs_qpos_difference']:.3g}"
+        )
     args.out.parent.mkdir(parents=True, exist_ok=True)
     args.out.write_text(json.dumps(result, indent=1))
     print(f"wrote {args.out}")

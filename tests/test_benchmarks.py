@@ -182,6 +182,8 @@ def test_replay_tiny(tmp_path):
             assert entry["distinct_outcomes"] == 1
     alone = result["backends"]["native"]["alone"]["rows"][0]["final_position"]
     np.testing.assert_allclose(result["float64_mj_step"]["final_position"], alone, atol=1e-3)
+    # The native evaluation's own controls, stepped through mj_step, repeat it exactly.
+    assert result["scored_controls_mj_step"]["max_abs_qpos_difference"] == 0.0
     assert replay.main([*args[:-2], "--batch", "1", "--out", str(out)]) == 2
     assert replay.main(["--knots", f"{knots}:missing", "--height", "0", "--out", str(out)]) == 2
     np.savez(knots, k=np.zeros(20, np.float32))
