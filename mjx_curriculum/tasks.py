@@ -26,6 +26,7 @@ from mjx_curriculum._mjx import mjx
 __all__ = [
     "EnvParams",
     "Task",
+    "apply_env_host",
     "get",
     "names",
     "with_box_height",
