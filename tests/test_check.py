@@ -2,6 +2,7 @@
 
 import dataclasses
 import json
+from pathlib import Path
 
 import jax
 import jax.numpy as jnp
@@ -173,7 +174,8 @@ def test_a_found_vault_replays_exactly_over_the_whole_episode(laikago):
     # A 0.40 m jump found by the native backend (docs/RESULTS.md): over 4 s of contacts a box
     # 6e-9 m off (0.40 in float64 against float32) already ends elsewhere, so the replay must
     # see the environment exactly as the fitness did.
-    path = "benchmarks/results/laikago_h100host_native_256_retime_maxcontact0.1_0.40m_knots.npz"
+    results = Path(__file__).resolve().parents[1] / "benchmarks" / "results"
+    path = results / "laikago_h100host_native_256_retime_maxcontact0.1_0.40m_knots.npz"
     with np.load(path) as z:
         knots = z["curriculum_stage0_best_knots"][None].astype(np.float32)
     fitness = mc.make_fitness(laikago, 20, "native")
