@@ -1,7 +1,7 @@
 """mjx_curriculum: curricular policy search for box jumping with MuJoCo-MJX and CMA-ES."""
 
 from mjx_curriculum import check, checkpoint, rbf, refine, retime, robust, tasks
-from mjx_curriculum.check import CheckConfig, make_check
+from mjx_curriculum.check import CheckConfig, height_sweep, make_check
 from mjx_curriculum.config import STRATEGIES, CurriculumConfig, EnvAxis, default_population
 from mjx_curriculum.curriculum import request_stop, run_baseline, run_curriculum
 from mjx_curriculum.fitness import (
@@ -43,6 +43,7 @@ __all__ = [
     "decode",
     "default_backend",
     "default_population",
+    "height_sweep",
     "interpolation_matrix",
     "make_basis",
     "make_check",

@@ -22,11 +22,17 @@ Both use the run's utility options and the task's success test.
 evaluation applied (``Fitness.metrics(..., trajectory=True).controls``) stepped
 again through a plain float64 ``mj_step`` loop. For a native-backend
 evaluation it repeats that evaluation's states exactly.
+
+:func:`height_sweep` asks how far a jump's success reaches in box height: the
+same knots on a row of boxes around the one they were found on, one batched
+call. The curriculum's premise is that a stage's best is close to a solution of
+the next, taller stage; this measures how close (docs/RESULTS.md).
 """
 
 from __future__ import annotations
 
 import dataclasses
+import functools
 import time
 from typing import Any
 
@@ -38,7 +44,7 @@ from mjx_curriculum import _native, robust
 from mjx_curriculum import fitness as fitness_lib
 from mjx_curriculum.tasks import EnvParams, Task
 
-__all__ = ["CheckConfig", "make_check", "replay_controls"]
+__all__ = ["CheckConfig", "height_sweep", "make_check", "replay_controls"]
 
 # Keeps the check's draws apart from the search's (seed-derived) episode keys.
 _KEY_SALT = 0x636865
@@ -186,3 +192,82 @@ def replay_controls(task: Task, controls: Any, env: EnvParams | float = 0.0) -> 
     # The fitness passes the environment as float32: a box 6e-9 m taller is already another jump.
     env = EnvParams(*(float(np.float32(getattr(env, f.name))) for f in dataclasses.fields(env)))
     return _native.mj_step_qpos(task, ctrl, env=env)
+
+
+def height_sweep(
+    fitness: fitness_lib.Fitness, knots: Any, height: float, offsets: Any, env: EnvParams | None = None
+) -> dict[str, Any]:
+    """One jump's nominal outcome on boxes around the height it was found on.
+
+    Args:
+      fitness: the :class:`~mjx_curriculum.Fitness` that scores it (its backend,
+        utility options and the task's success test).
+      knots: ``(N, action_dim)`` knots, one member.
+      height: the box height the knots were found on, m.
+      offsets: ``(H,)`` box height offsets from ``height``, m; those that would
+        leave the task's range ``[0, max_box_height]`` are dropped (and each is
+        rounded to 1e-9 m).
+      env: the other environment fields (friction, force, mass scales); its box
+        height is replaced; default nominal.
+
+    Returns:
+      A dict of lists, one entry per kept offset, ascending: ``offsets_m``,
+      ``heights_m``, ``success``, ``utility``, ``goal_distance_m``,
+      ``body_contact_time_s``; and ``band_m``: ``[lo, hi]``, the run of
+      consecutive succeeding offsets that contains 0 (``None`` when the knots
+      fail at ``height`` itself or 0 is not among the offsets).
+    """
+    task = fitness.task
+    k = np.asarray(knots)
+    if k.shape != fitness.knot_shape:
+        raise ValueError(f"knots must have shape {fitness.knot_shape}, got {k.shape}")
+    if not np.issubdtype(k.dtype, np.floating) or not np.all(np.isfinite(k)):
+        raise ValueError("knots must be finite floating-point numbers")
+    offs = np.asarray(offsets, np.float64)
+    if offs.ndim != 1 or offs.size == 0 or not np.all(np.isfinite(offs)):
+        raise ValueError(f"offsets must be a non-empty 1-D array of finite numbers, got {offsets!r}")
+    if not (np.isfinite(height) and 0.0 <= height <= task.max_box_height + 1e-9):
+        raise ValueError(f"height must be in [0, {task.max_box_height}] m, got {height}")
+    offs = np.unique(np.round(offs, 9))  # arange's float noise, not nanometres, is dropped
+    heights = height + offs
+    keep = (heights >= -1e-12) & (heights <= task.max_box_height + 1e-9)
+    if not keep.any():
+        raise ValueError(f"no offset keeps the box in [0, {task.max_box_height}] m")
+    offs, heights = offs[keep], np.clip(heights[keep], 0.0, task.max_box_height)
+    base = EnvParams() if env is None else EnvParams.of(env)
+    task.check_env(base)
+    envs = EnvParams(
+        box_height=jnp.asarray(heights, jnp.float32),
+        **{
+            f.name: jnp.full(heights.shape, getattr(base, f.name), jnp.float32)
+            for f in dataclasses.fields(base)
+            if f.name != "box_height"
+        },
+    )
+    m = _sweep_of(fitness)(envs, jnp.asarray(k, jnp.float32))
+    success = np.asarray(m.success)[:, 0].astype(bool)
+    band = None
+    zero = np.flatnonzero(np.isclose(offs, 0.0, atol=1e-12))
+    if zero.size and success[zero[0]]:
+        lo = hi = int(zero[0])
+        while lo > 0 and success[lo - 1]:
+            lo -= 1
+        while hi < len(success) - 1 and success[hi + 1]:
+            hi += 1
+        band = [float(offs[lo]), float(offs[hi])]
+    return {
+        "offsets_m": offs.tolist(),
+        "heights_m": heights.tolist(),
+        "success": success.tolist(),
+        "utility": np.asarray(m.utility, np.float64)[:, 0].tolist(),
+        "goal_distance_m": np.asarray(m.goal_distance, np.float64)[:, 0].tolist(),
+        "body_contact_time_s": np.asarray(m.body_contact_time, np.float64)[:, 0].tolist(),
+        "band_m": band,
+    }
+
+
+@functools.lru_cache(maxsize=8)
+def _sweep_of(fitness: fitness_lib.Fitness):
+    # One compiled sweep per fitness (by identity; the heights are data): another sweep of as many
+    # heights does not compile again.
+    return jax.jit(jax.vmap(lambda env, knots: fitness.metrics(knots[None], env), in_axes=(0, None)))

@@ -1,4 +1,5 @@
 import json
+from pathlib import Path
 
 import numpy as np
 
@@ -188,6 +189,39 @@ def test_replay_tiny(tmp_path):
     assert replay.main(["--knots", f"{knots}:missing", "--height", "0", "--out", str(out)]) == 2
     np.savez(knots, k=np.zeros(20, np.float32))
     assert replay.main(["--knots", f"{knots}:k", "--height", "0", "--out", str(out)]) == 2
+
+
+def test_height_tolerance_tiny(tmp_path, capsys):
+    from benchmarks import height_tolerance
+
+    results = Path(__file__).resolve().parents[1] / "benchmarks" / "results"
+    vault = f"{results}/laikago_h100host_native_256_retime_maxcontact0.1_0.40m_knots.npz:curriculum_stage0_best_knots"
+    out = tmp_path / "h.json"
+    args = ["--jump", f"{vault}@0.40", "--span", "0.005", "--step", "0.005", "--out", str(out)]
+    assert height_tolerance.main(args) == 0
+    result = json.loads(out.read_text())
+    assert result["preset"] == "fast" and result["max_body_contact_s"] == 0.1
+    assert result["machine"]["cpu_count"] >= 1
+    (row,) = result["rows"]
+    assert row["offsets_m"] == [-0.005, 0.0, 0.005]
+    assert row["success"] == [False, True, False]  # the vault succeeds on its own box only
+    assert row["band_m"] == [0.0, 0.0]
+    assert "  .      S      .  band [0.0, 0.0]" in capsys.readouterr().out
+    knots = tmp_path / "k.npz"
+    np.savez(knots, k=np.zeros((20, 5), np.float32))
+    for bad in (
+        ["--jump", f"{vault}"],  # no height
+        ["--jump", f"{vault}@high"],
+        ["--jump", f"{knots}:missing@0.1"],
+        ["--jump", f"{knots}:k@0.1"],  # 5 action dimensions, not 6
+        ["--jump", f"{vault}@-0.1"],
+        ["--jump", f"{vault}@0.4", "--step", "0"],
+        ["--jump", f"{vault}@0.4", "--span", "-1"],
+        ["--jump", f"{vault}@0.4", "--preset", "nope"],
+        ["--task", "half_cheetah_jump"],  # no default jumps for the cheetah
+    ):
+        assert height_tolerance.main([*bad, "--out", str(out)]) == 2, bad
+        assert capsys.readouterr().err.startswith("error: ")
 
 
 def test_tuning_scene_edits(tmp_path):

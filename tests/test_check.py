@@ -199,3 +199,68 @@ def test_a_found_vault_replays_exactly_over_the_whole_episode(laikago):
 def test_replay_controls_rejects_bad_input(short_laikago, controls, env, match):
     with pytest.raises(ValueError, match=match):
         mc.check.replay_controls(short_laikago, controls, env)
+
+
+def _result_knots(name, key):
+    results = Path(__file__).resolve().parents[1] / "benchmarks" / "results"
+    with np.load(results / name) as z:
+        return z[key].astype(np.float32)
+
+
+def test_height_sweep_finds_how_far_a_jump_reaches_in_box_height(laikago, count_compiles):
+    # The one-run chain's 0.05 m jump (docs/RESULTS.md) still succeeds on lower boxes and 5 mm
+    # higher; 10 mm higher its simulation diverges.
+    knots = _result_knots(
+        "laikago_h100host_native_256_restart_from_start_knots.npz", "curriculum_stage1_best_knots"
+    )
+    fitness = mc.make_fitness(laikago, 20, "native")
+    r = mc.height_sweep(fitness, knots, 0.05, [0.01, -0.01, -0.005, 0.0, 0.005])
+    assert r["offsets_m"] == [-0.01, -0.005, 0.0, 0.005, 0.01]  # sorted
+    np.testing.assert_allclose(r["heights_m"], [0.04, 0.045, 0.05, 0.055, 0.06])
+    assert r["success"] == [True, True, True, True, False]
+    assert r["band_m"] == [-0.01, 0.005]
+    assert r["utility"][-1] < -1e9  # diverged: ranked last
+    # Offset 0 is the plain evaluation of the knots on that box.
+    assert r["utility"][2] == float(fitness.metrics(knots[None], 0.05).utility[0])
+    # The found vault succeeds on its own 0.40 m box only: 5 mm either way it lands on the box.
+    vault = _result_knots(
+        "laikago_h100host_native_256_retime_maxcontact0.1_0.40m_knots.npz", "curriculum_stage0_best_knots"
+    )
+    with count_compiles() as compiles:  # as many heights with the same fitness: compiled already
+        r = mc.height_sweep(fitness, vault, 0.40, [-0.01, -0.005, 0.0, 0.005, 0.01])
+    assert compiles.count == 0
+    assert r["success"] == [False, False, True, False, False]
+    assert r["band_m"] == [0.0, 0.0]
+    assert min(r["body_contact_time_s"][:2] + r["body_contact_time_s"][3:]) > 1.0
+
+
+def test_height_sweep_drops_boxes_outside_the_task_and_may_have_no_band(native_fitness, short_laikago):
+    native_fitness, _ = native_fitness
+    home = np.zeros(native_fitness.knot_shape, np.float32)  # the home pose held: never a success
+    r = mc.height_sweep(native_fitness, home, 0.0, [-0.02, 0.0, 0.01])
+    assert r["offsets_m"] == [0.0, 0.01]
+    assert r["success"] == [False, False]
+    assert r["band_m"] is None
+    top = short_laikago.max_box_height
+    r = mc.height_sweep(native_fitness, home, top, [0.0, 0.05])
+    assert r["heights_m"] == [top]
+    assert mc.height_sweep(native_fitness, home, 0.1, [0.01])["band_m"] is None  # 0 not swept
+
+
+@pytest.mark.parametrize(
+    "knots, height, offsets, match",
+    [
+        (np.zeros((19, 6)), 0.1, [0.0], r"shape \(20, 6\)"),
+        (np.full((20, 6), np.nan), 0.1, [0.0], "finite"),
+        (np.zeros((20, 6), np.int32), 0.1, [0.0], "floating"),
+        (np.zeros((20, 6)), 0.1, [], "offsets"),
+        (np.zeros((20, 6)), 0.1, [[0.0]], "offsets"),
+        (np.zeros((20, 6)), 0.1, [np.inf], "offsets"),
+        (np.zeros((20, 6)), -0.1, [0.0], "height"),
+        (np.zeros((20, 6)), 0.0, [-0.1], "no offset"),
+    ],
+)
+def test_height_sweep_rejects_bad_input(native_fitness, knots, height, offsets, match):
+    native_fitness, _ = native_fitness
+    with pytest.raises(ValueError, match=match):
+        mc.height_sweep(native_fitness, knots, height, offsets)

@@ -1,0 +1,143 @@
+"""How far does a found jump's success reach in box height?
+
+    python -m benchmarks.height_tolerance                       # the committed Laikago jumps
+    python -m benchmarks.height_tolerance --jump runs/x/best_knots.npz:curriculum_stage2_best_knots@0.10 \\
+        --span 0.03 --step 0.005 --out tolerance.json
+
+Each ``--jump FILE.npz:KEY@HEIGHT`` is one member's ``(N, action_dim)`` knots
+and the box height it was found on. Its knots are rolled out, in one batched
+call (``mjx_curriculum.height_sweep``), on boxes from ``HEIGHT - span`` to
+``HEIGHT + span`` in steps of ``--step`` (those outside the task's range are
+dropped), with the utility options and success test of ``--preset`` (default
+``fast``) for the task, and the offsets where it succeeds are printed as a row
+(``S`` success, ``.`` not). The curriculum's premise is that a stage's best is
+close to a solution of the next, taller stage: the band of heights a best
+still solves is the most direct measure of that. Writes JSON (the machine,
+the options, one row per jump); asserts nothing.
+"""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import json
+import sys
+from pathlib import Path
+
+import numpy as np
+
+import mjx_curriculum as mc
+from benchmarks.throughput import machine_info
+from experiments.presets import PRESETS, task_preset
+
+_R = "benchmarks/results/"
+# The Laikago jumps in benchmarks/results: the one-run chain's stages (restarts from the start,
+# population 256) and the stages of the chain of runs that reached the 0.40 m vault.
+DEFAULT_JUMPS = (
+    *(
+        f"{_R}laikago_h100host_native_256_restart_from_start_knots.npz:curriculum_stage{i}_best_knots@{h}"
+        for i, h in enumerate(("0.0", "0.05", "0.10", "0.15", "0.20", "0.25"))
+    ),
+    f"{_R}laikago_settled_restarts_rA_knots.npz:stage0@0.25",
+    f"{_R}laikago_settled_restarts_rA_knots.npz:stage1@0.30",
+    f"{_R}laikago_h200host_native_256_settled_knots.npz:s035@0.35",
+    f"{_R}laikago_h100host_native_256_retime_maxcontact0.1_0.40m_knots.npz:curriculum_stage0_best_knots@0.40",
+)
+
+
+def parse_jump(spec: str) -> tuple[str, str, float]:
+    """``FILE.npz:KEY@HEIGHT`` -> (file, key, height); ``ValueError`` on a malformed spec."""
+    where, sep, height = spec.rpartition("@")
+    file, colon, key = where.rpartition(":")
+    if not (sep and colon and file and key):
+        raise ValueError(f"--jump must look like FILE.npz:KEY@HEIGHT, got {spec!r}")
+    try:
+        h = float(height)
+    except ValueError:
+        raise ValueError(f"--jump {spec!r}: height {height!r} is not a number") from None
+    return file, key, h
+
+
+def _load(file: str, key: str) -> np.ndarray:
+    with np.load(file) as z:
+        if key not in z:
+            raise ValueError(f"{file} has no array {key!r} (it has: {', '.join(sorted(z.keys()))})")
+        return np.asarray(z[key], np.float32)
+
+
+def main(argv=None) -> int:
+    p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    p.add_argument("--task", default="laikago_jump", choices=mc.tasks.names())
+    p.add_argument(
+        "--jump",
+        action="append",
+        help="FILE.npz:KEY@HEIGHT, repeatable (default: the committed Laikago jumps)",
+    )
+    p.add_argument("--span", type=float, default=0.03, help="largest offset either side, m (0.03)")
+    p.add_argument("--step", type=float, default=0.005, help="offset step, m (0.005)")
+    p.add_argument("--backend", default="native", choices=["native", "mjx"])
+    p.add_argument("--preset", default="fast", help="the utility options and success test (fast)")
+    p.add_argument("--num-points", type=int, default=None, help="N (default: from the knots)")
+    p.add_argument("--out", type=Path, default=Path(f"{_R}height_tolerance.json"))
+    args = p.parse_args(argv)
+
+    def fail(message: str) -> int:
+        print(f"error: {message}", file=sys.stderr)
+        return 2
+
+    if not (np.isfinite(args.span) and args.span >= 0):
+        return fail(f"--span must be >= 0, got {args.span}")
+    if not (np.isfinite(args.step) and args.step > 0):
+        return fail(f"--step must be > 0, got {args.step}")
+    if args.preset not in PRESETS:
+        return fail(f"unknown preset {args.preset!r}; valid presets: {', '.join(PRESETS)}")
+    task = mc.tasks.get(args.task)
+    limit = task_preset(args.preset, task.name).get("max_body_contact")
+    if limit is not None:
+        task = dataclasses.replace(task, max_body_contact=limit)
+    preset = PRESETS[args.preset]
+    options = mc.FitnessOptions(**preset.get("fitness", {}).get(task.name, {}))
+    specs = args.jump or (list(DEFAULT_JUMPS) if task.name == "laikago_jump" else [])
+    if not specs:
+        return fail(f"no default jumps for {task.name}: pass --jump FILE.npz:KEY@HEIGHT")
+    try:
+        jumps = [(spec, *parse_jump(spec)) for spec in specs]
+        loaded = [(spec, _load(file, key), h) for spec, file, key, h in jumps]
+    except (ValueError, OSError) as e:
+        return fail(str(e))
+    n = args.num_points or loaded[0][1].shape[0]
+    for spec, knots, h in loaded:
+        if knots.shape != (n, task.action_dim):
+            return fail(f"{spec}: knots must have shape ({n}, {task.action_dim}), got {knots.shape}")
+        if not 0 <= h <= task.max_box_height:
+            return fail(f"{spec}: height must be in [0, {task.max_box_height}] m")
+    steps = int(np.floor(args.span / args.step + 1e-9))
+    offsets = args.step * np.arange(-steps, steps + 1)
+    fitness = mc.make_fitness(task, n, args.backend, options=options)
+    rows = []
+    print(f"box m   offsets, m: {' '.join(f'{o:+.3f}' for o in offsets)}")
+    for spec, knots, h in loaded:
+        r = mc.height_sweep(fitness, knots, h, offsets)
+        marks = {round(o, 9): "S" if s else "." for o, s in zip(r["offsets_m"], r["success"], strict=True)}
+        line = " ".join(f"{marks.get(round(o, 9), ' '):>6}" for o in offsets)
+        print(f"{h:5.3f} {' ' * 12}{line}  band {r['band_m']}  {spec}", flush=True)
+        rows.append({"jump": spec, "height_m": h, **r})
+    result = {
+        "task": task.name,
+        "backend": fitness.backend,
+        "preset": args.preset,
+        "fitness_options": dataclasses.asdict(options),
+        "max_body_contact_s": None if limit is None else float(limit),
+        "span_m": args.span,
+        "step_m": args.step,
+        "machine": machine_info(),
+        "rows": rows,
+    }
+    args.out.parent.mkdir(parents=True, exist_ok=True)
+    args.out.write_text(json.dumps(result, indent=1))
+    print(f"wrote {args.out}")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
