@@ -274,7 +274,7 @@ def plot_curves(
                 ax.text(
                     start + 1,
                     1.01,
-                    f"{s.env['box_height']:.2f}",
+                    _height_label(s.env["box_height"]),
                     transform=ax.get_xaxis_transform(),
                     rotation=90,
                     fontsize=7,
@@ -299,7 +299,7 @@ def plot_curves(
             "--",
             color="k",
             lw=1.2,
-            label=f"baseline ({s.env['box_height']:.2f} m box{', solved' if s.success else ''})",
+            label=f"baseline ({_height_label(s.env['box_height'])} m box{', solved' if s.success else ''})",
         )
         r = s.refinement
         if r is not None and r["accepted"] and _is_number(r["utility_after"]):
@@ -369,3 +369,9 @@ def summary_table(result: CurriculumResult) -> str:
         f"{result.env_steps / max(result.wall_time, 1e-9):.3g} env-steps/s"
     )
     return "\n".join(lines)
+
+
+def _height_label(height: float) -> str:
+    """A box height in m with two decimals, three where the millimetres need them (0.275)."""
+    text = f"{height:.3f}"
+    return text[:-1] if text.endswith("0") else text

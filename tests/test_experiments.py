@@ -414,3 +414,15 @@ def test_mujoco_log_goes_to_the_run_folder_not_the_terminal(tmp_path, capfd, muj
     loud = capfd.readouterr()
     assert ("WARNING" in loud.out + loud.err) == was
     assert _terminal.count_warnings(tmp_path / "none.log") == 0
+
+
+def test_plot_labels_keep_the_millimetres_of_a_box_height():
+    from mjx_curriculum.report import _height_label
+
+    assert [_height_label(h) for h in (0.0, 0.05, 0.275, 0.3, 0.4)] == [
+        "0.00",
+        "0.05",
+        "0.275",
+        "0.30",
+        "0.40",
+    ]
