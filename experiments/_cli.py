@@ -38,7 +38,7 @@ def build_parser(task_name: str, description: str) -> argparse.ArgumentParser:
         default="fast",
         help="paper, fast (default) or quick; flags below override it. fast also sets sigma 0.1 and "
         "options per task (Laikago: orientation 2, joints 0.25, final +10, settle +20, tilt penalty "
-        "100, speed penalty 10, contact penalty 10, max body contact 0.1 s, retime 5, restart "
+        "100, speed penalty 10, contact penalty 10, max body contact 0.1 s, retime 5 (a failed best too), restart "
         "patience 50; cheetah: settle +20); paper and quick keep the paper's utility",
     )
     p.add_argument("--stages", type=int, help="number of curriculum stages M")
@@ -185,6 +185,14 @@ def build_parser(task_name: str, description: str) -> argparse.ArgumentParser:
         "Laikago's fast preset: 5; docs/fitness.md)",
     )
     p.add_argument(
+        "--retime-failed",
+        action=argparse.BooleanOptionalAction,
+        default=None,
+        help="with --retime, a stage whose best fails retimes that best the same way before it is "
+        "scored (one batch; a succeeding retiming replaces it): on by default in the Laikago's fast "
+        "preset only",
+    )
+    p.add_argument(
         "--refine-steps",
         type=int,
         help="after each stage's CMA-ES, refine its best by this many gradient steps through MJX "
@@ -304,6 +312,9 @@ def resolve_config(args, task, mc):
         if args.restart_tol is not None
         else task_opts.get("restart_tol", 0.0),
         "retime": args.retime if args.retime is not None else task_opts.get("retime", 0),
+        "retime_failed": args.retime_failed
+        if args.retime_failed is not None
+        else task_opts.get("retime_failed", False),
         "fitness_options": _fitness_options(args, mc, preset.get("fitness", {}).get(task.name, {})),
     }
     if fields["fitness_options"].mjx_impl == "warp" and resolved_backend == "mjx":
@@ -517,6 +528,7 @@ def main(task_name: str, description: str, argv=None) -> int:
         f"stop when solved {config.stop_when_solved}; restart after {config.restart_patience} "
         f"stalled generations (a rise of more than {config.restart_tol}) from the "
         f"{config.restart_from}; retime up to {config.retime} knot intervals"
+        + (" (a failed best too)" if config.retime_failed and config.retime else "")
     )
     if config.refine is not None:
         rc = config.refine

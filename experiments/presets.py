@@ -47,7 +47,15 @@ PRESETS = {
             },
             "half_cheetah_jump": {"settle_weight": 20.0},
         },
-        "task": {"laikago_jump": {"retime": 5, "restart_patience": 50, "max_body_contact": 0.1}},
+        # A failed stage's best, retimed, solved two of four failed Laikago stages (docs/RESULTS.md).
+        "task": {
+            "laikago_jump": {
+                "retime": 5,
+                "retime_failed": True,
+                "restart_patience": 50,
+                "max_body_contact": 0.1,
+            }
+        },
     },
     # A real but small run, every stage attempted: about 3 minutes on a 2-core CPU (native backend).
     "quick": {

@@ -128,6 +128,11 @@ class CurriculumConfig:
         the best of them; 0 (default) is off. Costs one batch of
         ``2 (N - 1) retime - retime (retime + 1)`` extra rollouts (times the
         episodes) a stage: 160 for N = 20 and retime 5; counted in ``env_steps``.
+      retime_failed: with ``retime``, a stage whose best is not a success
+        retimes that best the same way before it is scored (one more batch,
+        counted in ``env_steps``): the retiming that succeeds with the highest
+        objective replaces it, or, if none succeeds, the highest-scoring one
+        if it beats the best. Off by default; the baseline gets the same rule.
       refine: a :class:`~mjx_curriculum.refine.RefineConfig` to refine each
         stage's best by gradient ascent after CMA-ES; default none (off).
       check: a :class:`~mjx_curriculum.check.CheckConfig`: each stage's best
@@ -158,6 +163,7 @@ class CurriculumConfig:
     restart_from: str = "best"
     restart_tol: float = 0.0
     retime: int = 0
+    retime_failed: bool = False
     refine: refine_lib.RefineConfig | None = None
     check: check_lib.CheckConfig | None = None
     fitness_options: fitness_lib.FitnessOptions = dataclasses.field(
@@ -218,6 +224,8 @@ class CurriculumConfig:
             raise ValueError(f"restart_tol must be finite and >= 0, got {self.restart_tol}")
         if not isinstance(self.retime, int) or isinstance(self.retime, bool) or self.retime < 0:
             raise ValueError(f"retime must be an integer >= 0, got {self.retime!r}")
+        if not isinstance(self.retime_failed, bool):
+            raise ValueError(f"retime_failed must be a bool, got {self.retime_failed!r}")
         if self.retime > self.num_points - 2:
             raise ValueError(
                 f"retime must be at most num_points - 2 = {self.num_points - 2} (the first and last "

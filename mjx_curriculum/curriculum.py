@@ -15,7 +15,8 @@ local optimum is not where it starts again). The baseline uses the same
 rule, and neither run gets more generations for it. With ``retime`` each
 stage's start is the best of its warm start and the warm start's retimings
 (``mjx_curriculum.retime``: the same knots run up to ``retime`` knot intervals
-earlier or later), evaluated in one batch. With ``refine`` each
+earlier or later), evaluated in one batch; with ``retime_failed`` too a stage whose best fails
+retimes that best once more before it is scored. With ``refine`` each
 stage's best is then refined by gradient ascent through MJX
 (``mjx_curriculum.refine``); the refined knots replace it only if they score
 higher and keep a success a success.
@@ -100,6 +101,7 @@ def _run(
             and not (k == "retime" and v == 0)
             and not (k == "restart_from" and v == "best")
             and not (k == "restart_tol" and v == 0)
+            and not (k == "retime_failed" and not v)
         }
         searched["fitness_options"] = {
             k: v
@@ -176,6 +178,37 @@ def _run(
         }
         return (knots if best == 0 else shifted[best - 1]), info
 
+    def retimed_failure(
+        knots: np.ndarray, m: Any, env: EnvParams, stage: int
+    ) -> tuple[np.ndarray, Any, dict | None]:
+        """A failed best's retimings (``config.retime_failed``): the knots, their metrics, what was done."""
+        shifted, shifts = retime_lib.candidates(knots, config.retime)
+        if all(np.array_equal(c, knots) for c in shifted):
+            return knots, m, None
+        t0 = time.perf_counter()
+        batch = np.concatenate([knots[None], shifted])
+        # The stage's test is the nominal episode; the chosen member's metrics from this one call are
+        # the stage's one evaluation. With perturbed episodes the ranking is the search's objective.
+        mb = search.evaluate(jnp.asarray(batch, jnp.float32), env)
+        scores, success = np.asarray(mb.utility), np.asarray(mb.success)
+        progress_state["nominal_rollouts"] += len(batch)
+        if search.robust:
+            scores = objective_batch(batch, env, stage)
+            progress_state["retime_rollouts"] += len(batch)
+        scores = np.where(np.isnan(scores), -np.inf, scores)
+        choice = _retiming_choice(scores, success)
+        if choice:
+            chosen = jax.tree.map(lambda x: np.asarray(x)[choice : choice + 1], mb)  # no device op
+        info = {
+            "candidates": len(shifted),
+            "utility_before": float(scores[0]),
+            "utility_after": float(scores[choice]),
+            "shift": None if choice == 0 else shifts[choice - 1].to_dict(),
+            "success": bool(chosen.success[0]) if choice else False,
+            "time_s": time.perf_counter() - t0,  # within the stage's wall_time_s
+        }
+        return (batch[choice], chosen, info) if choice else (knots, m, info)
+
     progress_state: dict[str, Any] = {
         "stage": 0,
         "generation": 0,
@@ -189,6 +222,7 @@ def _run(
         "initial_utility": None,
         "retime": None,
         "retime_rollouts": 0,
+        "nominal_rollouts": 0,  # single-episode rollouts beyond the generations (retime_failed)
     }
     start = jnp.asarray(start_knots.reshape(-1))
     carry = fresh_carry(0, start, None, -np.inf)
@@ -197,6 +231,7 @@ def _run(
         carry, progress_state = restored
         progress_state.setdefault("retime", None)
         progress_state.setdefault("retime_rollouts", 0)
+        progress_state.setdefault("nominal_rollouts", 0)
     else:
         with search_lib.CompileTimer() as start_timer:  # the start's evaluations compile too (on MJX)
             start_knots, progress_state["retime"] = retimed(start_knots, envs[0], 0)
@@ -250,6 +285,9 @@ def _run(
                     # One evaluation per stage result: repeated rollouts of a chaotic jump on a GPU
                     # can differ (docs/RESULTS.md), so a second look could contradict the first.
                     m = search.evaluate(jnp.asarray(best_knots)[None], env)
+                final_retime = None
+                if config.retime_failed and config.retime > 0 and not bool(m.success[0]):
+                    best_knots, m, final_retime = retimed_failure(best_knots, m, env, stage)
                 refinement = None
                 if search.refiner is not None:
                     best_knots, m, refinement = search_lib.refine_stage(search, best_knots, m, env)
@@ -280,6 +318,7 @@ def _run(
                     wall_time=time.perf_counter()
                     - stage_t0
                     + (progress_state["retime"] or {}).get("time_s", 0.0),
+                    final_retime=final_retime,
                     # After the stage's clock: the check is not part of its time to solve.
                     check=None if checker is None else checker(best_knots, env, stage),
                     retime=progress_state["retime"],
@@ -331,6 +370,7 @@ def _run(
         env_steps=int(
             sum(s.generations for s in stage_results) * env_steps_per_gen
             + progress_state["retime_rollouts"] * fitness.options.episodes * task.num_steps * task.n_substeps
+            + progress_state["nominal_rollouts"] * task.num_steps * task.n_substeps
         ),
     )
 
@@ -338,6 +378,16 @@ def _run(
 # The curriculum and its baseline share one check (and so its compiled programs: on a GPU an MJX
 # compile costs 15 to 45 s). Every argument is hashable: the task by identity, the configs by value.
 _check_for = functools.lru_cache(maxsize=8)(check_lib.make_check)
+
+
+def _retiming_choice(scores: np.ndarray, success: np.ndarray) -> int:
+    """Which of a failed best (index 0) and its retimings (1..) to keep: the succeeding retiming with
+    the highest score, else the highest-scoring retiming if it beats the best, else the best."""
+    pool = np.flatnonzero(success[1:]) + 1
+    if pool.size:
+        return int(pool[np.argmax(scores[pool])])
+    choice = 1 + int(np.argmax(scores[1:]))
+    return choice if scores[choice] > scores[0] else 0
 
 
 def _initial_knots(knots: Any, shape: tuple[int, int]) -> np.ndarray:

@@ -83,6 +83,18 @@ _STAGE = {
                 "time_s": {"type": "number", "minimum": 0},
             },
         },
+        "final_retime": {
+            "type": ["object", "null"],
+            "required": ["candidates", "utility_before", "utility_after", "shift", "success"],
+            "properties": {
+                "candidates": {"type": "integer", "minimum": 1},
+                "utility_before": {"type": ["number", "null"]},
+                "utility_after": {"type": ["number", "null"]},
+                "success": {"type": "boolean"},
+                "time_s": {"type": "number", "minimum": 0},
+                "shift": {"type": ["object", "null"]},
+            },
+        },
         "retime": {
             "type": ["object", "null"],
             "required": ["candidates", "utility_before", "utility_after", "shift"],

@@ -68,6 +68,7 @@ class StageResult:
     refinement: dict[str, Any] | None = None  # what gradient refinement did (CurriculumConfig.refine)
     check: dict[str, Any] | None = None  # replay and perturbed episodes (CurriculumConfig.check)
     retime: dict[str, Any] | None = None  # how the stage's start was retimed (CurriculumConfig.retime)
+    final_retime: dict[str, Any] | None = None  # a failed best's retiming (CurriculumConfig.retime_failed)
 
     def summary(self) -> dict[str, Any]:
         """Every field but the arrays, under its ``metrics.json`` name (times in ``*_s``)."""

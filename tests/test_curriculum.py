@@ -94,6 +94,19 @@ def test_one_compilation_across_stages(tiny_task, compiled_names, count_compiles
     assert counts[2][-1] == counts[1][0]
 
 
+def test_retimed_starts_and_failures_compile_nothing_after_the_first_stage(tiny_task, count_compiles):
+    counts = {}
+    with count_compiles() as counter:
+        config = mc.CurriculumConfig(
+            **dict(TINY, seed=13), continue_on_failure=True, retime=2, retime_failed=True
+        )
+        r = mc.run_curriculum(
+            tiny_task, config, progress=lambda p: counts.setdefault(p.stage, []).append(counter.count)
+        )
+    assert all(s.final_retime is not None for s in r.stages)  # every stage failed and was retimed
+    assert counts[2][-1] == counts[1][0]
+
+
 def test_friction_and_force_axes_do_not_recompile(tiny_task, compiled_names):
     axes = (mc.EnvAxis("friction_scale", 1.0, 0.5), mc.EnvAxis("force_scale", 1.5, 1.0))
     config = mc.CurriculumConfig(**dict(TINY, seed=12), axes=axes, continue_on_failure=True)

@@ -205,11 +205,13 @@ def test_fast_preset_laikago_stage_starts_restarts_and_contact_limit():
     laikago, cheetah = mc.tasks.get("laikago_jump"), mc.tasks.get("half_cheetah_jump")
     for backend in ("mjx", "native"):
         config = _cli.resolve_config(parse(["--backend", backend]), laikago, mc)
-        assert (config.retime, config.restart_patience) == (5, 50)
+        assert (config.retime, config.retime_failed, config.restart_patience) == (5, True, 50)
         fo = config.fitness_options
         assert (fo.speed_penalty, fo.contact_penalty) == (10.0, 10.0)
     plain = _cli.resolve_config(parse(["--backend", "native"]), cheetah, mc)
-    assert (plain.retime, plain.restart_patience) == (0, None)
+    assert (plain.retime, plain.retime_failed, plain.restart_patience) == (0, False, None)
+    assert not _cli.resolve_config(parse(["--no-retime-failed"]), laikago, mc).retime_failed
+    assert _cli.resolve_config(parse(["--retime-failed", "--retime", "2"]), cheetah, mc).retime_failed
     assert (plain.fitness_options.speed_penalty, plain.fitness_options.contact_penalty) == (0.0, 0.0)
     # 0 switches the preset's stage-start retiming and restarts off.
     off = _cli.resolve_config(parse(["--retime", "0", "--restart-patience", "0"]), laikago, mc)

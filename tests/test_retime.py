@@ -122,3 +122,76 @@ def test_run_folders_from_before_the_option_still_resume(short_cheetah, tmp_path
     assert [s.best_utility for s in again.stages] == [s.best_utility for s in first.stages]
     with pytest.raises(mc.checkpoint.CheckpointMismatchError):
         mc.run_curriculum(short_cheetah, dataclasses.replace(config, retime=1), checkpoint_dir=tmp_path / "c")
+
+
+def test_retiming_choice_prefers_a_success_then_a_higher_score():
+    from mjx_curriculum.curriculum import _retiming_choice
+
+    scores = np.array([-10.0, -5.0, -8.0, -20.0])
+    assert _retiming_choice(scores, np.array([False, False, False, False])) == 1  # higher: kept
+    assert _retiming_choice(scores, np.array([False, False, True, True])) == 2  # success first
+    assert _retiming_choice(np.array([-1.0, -5.0, -8.0]), np.zeros(3, bool)) == 0  # none beats it
+    assert _retiming_choice(np.array([-1.0, -np.inf, -8.0]), np.array([False, False, True])) == 2
+
+
+@pytest.mark.parametrize("value", [1, "yes", None])
+def test_retime_failed_must_be_a_bool(value):
+    with pytest.raises(ValueError, match="retime_failed"):
+        mc.CurriculumConfig(retime=2, retime_failed=value)
+
+
+def test_a_failed_stage_retimes_its_best_before_it_is_scored(short_cheetah):
+    import jsonschema
+
+    from mjx_curriculum import report
+
+    start = np.random.default_rng(1).normal(0.0, 0.3, (20, 6)).astype(np.float32)
+    config = mc.CurriculumConfig(
+        heights=(0.05,), generations=2, population=8, backend="native", seed=4, retime=2, retime_failed=True
+    )
+    fitness = mc.make_fitness(short_cheetah, 20, "native")
+    for run, kwargs in ((mc.run_curriculum, {"initial_knots": start}), (mc.run_baseline, {})):
+        r = run(short_cheetah, config, **kwargs)
+        plain = run(short_cheetah, dataclasses.replace(config, retime_failed=False), **kwargs)
+        s, p = r.stages[0], plain.stages[0]
+        assert not p.success and p.final_retime is None  # 0.1 s episodes never reach the goal
+        info = s.final_retime
+        stack, shifts = candidates(p.best_knots, 2)
+        batch = np.concatenate([p.best_knots[None], stack])
+        scores = np.asarray(fitness(batch, s.env["box_height"]))
+        assert info["candidates"] == len(shifts) == 70
+        assert info["utility_before"] == pytest.approx(p.best_utility, abs=1e-4)
+        assert info["utility_after"] == pytest.approx(scores.max(), abs=1e-4)
+        assert info["shift"] is not None and not info["success"]  # the highest retiming scored higher
+        np.testing.assert_array_equal(s.best_knots, stack[shifts.index(Shift(**info["shift"]))])
+        assert s.best_utility == pytest.approx(info["utility_after"], abs=1e-4)
+        assert s.generations == p.generations  # no extra generations, one extra batch
+        assert r.env_steps == plain.env_steps + 71 * short_cheetah.num_steps * short_cheetah.n_substeps
+        jsonschema.validate(report.json_safe(s.summary()), report._STAGE)
+        assert mc.StageResult.from_json(s.to_json()).final_retime == info
+
+
+def test_a_failed_robust_stage_ranks_retimings_by_its_objective(short_cheetah):
+    options = mc.FitnessOptions(episodes=2, height_noise=0.01)
+    config = mc.CurriculumConfig(
+        heights=(0.05,),
+        generations=2,
+        population=8,
+        backend="native",
+        seed=4,
+        retime=2,
+        retime_failed=True,
+        fitness_options=options,
+    )
+    start = np.random.default_rng(1).normal(0.0, 0.3, (20, 6)).astype(np.float32)
+    r = mc.run_curriculum(short_cheetah, config, initial_knots=start)
+    plain = mc.run_curriculum(
+        short_cheetah, dataclasses.replace(config, retime_failed=False), initial_knots=start
+    )
+    s, p = r.stages[0], plain.stages[0]
+    info = s.final_retime
+    assert info["candidates"] == 70 and not p.success
+    assert info["utility_after"] >= info["utility_before"]
+    # 71 rollouts of 2 episodes for the objective and 71 nominal ones for the success test.
+    per_rollout = short_cheetah.num_steps * short_cheetah.n_substeps
+    assert r.env_steps == plain.env_steps + (71 * 2 + 71) * per_rollout
