@@ -39,10 +39,21 @@ def build_parser(task_name: str, description: str) -> argparse.ArgumentParser:
         help="paper, fast (default) or quick; flags below override it. fast also sets sigma 0.1 and "
         "options per task (Laikago: orientation 2, joints 0.25, final +10, settle +20, tilt penalty "
         "100, speed penalty 10, contact penalty 10, max body contact 0.1 s, retime 5 (a failed best too), restart "
-        "patience 50; cheetah: settle +20); paper and quick keep the paper's utility",
+        "patience 50 from the stage's start with a rise tolerance of 1, 12 stages in 50 then 25 mm "
+        "steps, 300 generations, native population 256; cheetah: settle +20); paper and quick keep "
+        "the paper's utility",
     )
-    p.add_argument("--stages", type=int, help="number of curriculum stages M")
-    p.add_argument("--heights", type=float, nargs="+", help="box height per stage, m (non-decreasing)")
+    p.add_argument(
+        "--stages",
+        type=int,
+        help="number of curriculum stages M, evenly spaced (replaces the preset's heights)",
+    )
+    p.add_argument(
+        "--heights",
+        type=float,
+        nargs="+",
+        help="box height per stage, m (non-decreasing; replaces the preset's)",
+    )
     p.add_argument("--generations", type=int, help="CMA-ES generations per stage K")
     p.add_argument("--population", type=int, help="members per generation (>= 2)")
     p.add_argument("--sigma", type=float, help="initial step size at each stage start, knot units")
@@ -167,15 +178,17 @@ def build_parser(task_name: str, description: str) -> argparse.ArgumentParser:
     p.add_argument(
         "--restart-from",
         choices=("best", "start"),
-        help="where a restart puts the search: the stage's best member (best, the default) or the "
-        "stage's own start, a fresh attempt each time that leaves a local optimum such as lying on "
-        "the box (start; patience then counts from the attempt's own best)",
+        help="where a restart puts the search: the stage's best member (best, the default except "
+        "the Laikago's fast preset) or the stage's own start, a fresh attempt each time that leaves "
+        "a local optimum such as lying on the box (start; patience then counts from the attempt's "
+        "own best)",
     )
     p.add_argument(
         "--restart-tol",
         type=float,
         help="how much the best must rise for the patience to start again (utility units; default 0, "
-        "any rise): a search creeping up a local optimum is restarted too",
+        "any rise, except the Laikago's fast preset: 1): a search creeping up a local optimum is "
+        "restarted too",
     )
     p.add_argument(
         "--retime",
@@ -246,7 +259,12 @@ def _auto_backend(args, task, mc) -> str:
     if machine != "mjx":
         return machine
     preset = PRESETS[args.preset]
-    population = args.population or preset.get("mjx", {}).get("population") or preset.get("population")
+    population = (
+        args.population
+        or task_preset(args.preset, task.name).get("mjx", {}).get("population")
+        or preset.get("mjx", {}).get("population")
+        or preset.get("population")
+    )
     if population is None:
         num_points = args.num_points or preset["num_points"]
         population = mc.default_population(num_points * task.action_dim)
@@ -285,9 +303,15 @@ def resolve_config(args, task, mc):
     preset.pop("mjx", None)
     preset.pop("native", None)
     task_opts = task_preset(args.preset, task.name)
+    preset.update(task_opts.get(resolved_backend, {}))
+    heights = None
+    if args.heights:
+        heights = tuple(args.heights)
+    elif args.stages is None and "heights" in task_opts:
+        heights = tuple(task_opts["heights"])
     fields = {
         "stages": args.stages if args.stages is not None else preset.get("stages"),
-        "heights": tuple(args.heights) if args.heights else None,
+        "heights": heights,
         "generations": args.generations if args.generations is not None else preset["generations"],
         "population": args.population if args.population is not None else preset["population"],
         "sigma": args.sigma if args.sigma is not None else preset["sigma"],
@@ -325,7 +349,7 @@ def resolve_config(args, task, mc):
     if fields["sigma_max"] is None and preset.get("cap_at_sigma"):
         fields["sigma_max"] = fields["sigma"]
     if fields["heights"] is not None and args.stages is None:
-        fields["stages"] = None
+        fields["stages"] = None  # the heights fix the number of stages
     try:
         config = mc.CurriculumConfig(**fields)
         config.stage_envs(task)

@@ -48,12 +48,22 @@ PRESETS = {
             "half_cheetah_jump": {"settle_weight": 20.0},
         },
         # A failed stage's best, retimed, solved two of four failed Laikago stages (docs/RESULTS.md).
+        # Restarts from the stage's start (a fresh attempt, not a return into the stage's local
+        # optimum) with a rise tolerance of 1 carried one run from flat ground to 0.25 m; no Laikago
+        # jump over a box of 0.10 m or more tolerates 5 mm of box height, and steps of 25 mm above
+        # 0.25 m solved the 0.275 to 0.40 m boxes where steps of 50 mm had failed (docs/RESULTS.md).
+        # A task's own population / generation split beats the backend's.
         "task": {
             "laikago_jump": {
                 "retime": 5,
                 "retime_failed": True,
                 "restart_patience": 50,
+                "restart_from": "start",
+                "restart_tol": 1.0,
                 "max_body_contact": 0.1,
+                "heights": (0.0, 0.05, 0.10, 0.15, 0.20, 0.25, 0.275, 0.30, 0.325, 0.35, 0.375, 0.40),
+                "native": {"generations": 300, "population": 256},
+                "mjx": {"generations": 300},
             }
         },
     },

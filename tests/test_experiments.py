@@ -182,10 +182,14 @@ def test_fast_preset_per_backend_and_task_options():
     parse = _cli.build_parser("laikago_jump", "t").parse_args
     laikago, cheetah = mc.tasks.get("laikago_jump"), mc.tasks.get("half_cheetah_jump")
     gpu = _cli.resolve_config(parse(["--backend", "mjx"]), laikago, mc)
-    assert (gpu.population, gpu.generations, gpu.checkpoint_every) == (2048, 60, 5)
+    # The Laikago's own generations (and native population) beat the backend's split.
+    assert (gpu.population, gpu.generations, gpu.checkpoint_every) == (2048, 300, 5)
     assert gpu.stop_when_solved and gpu.fitness_options.orientation_weight == 2.0
+    native = _cli.resolve_config(parse(["--backend", "native"]), laikago, mc)
+    assert (native.population, native.generations, native.checkpoint_every) == (256, 300, 10)
     cpu = _cli.resolve_config(parse(["--backend", "native"]), cheetah, mc)
     assert (cpu.population, cpu.generations) == (64, 150)
+    assert cpu.heights is None and len(cpu.stage_envs(cheetah)) == 13
     assert cpu.fitness_options.orientation_weight == 1.0  # the Laikago's weights are its own
     assert cpu.fitness_options.settle_weight == 20.0 and cpu.fitness_options.tilt_penalty == 0.0
     assert cpu.sigma == 0.1 == cpu.sigma_max
@@ -203,11 +207,24 @@ def test_fast_preset_laikago_stage_starts_restarts_and_contact_limit():
 
     parse = _cli.build_parser("laikago_jump", "t").parse_args
     laikago, cheetah = mc.tasks.get("laikago_jump"), mc.tasks.get("half_cheetah_jump")
+    steps = (0.0, 0.05, 0.10, 0.15, 0.20, 0.25, 0.275, 0.30, 0.325, 0.35, 0.375, 0.40)
     for backend in ("mjx", "native"):
         config = _cli.resolve_config(parse(["--backend", backend]), laikago, mc)
         assert (config.retime, config.retime_failed, config.restart_patience) == (5, True, 50)
+        assert (config.restart_from, config.restart_tol) == ("start", 1.0)
         fo = config.fitness_options
         assert (fo.speed_penalty, fo.contact_penalty) == (10.0, 10.0)
+        # 50 mm steps up to 0.25 m, then 25 mm: twelve stages, the baseline on the last box.
+        assert config.heights == steps
+        envs = config.stage_envs(laikago)
+        assert len(envs) == 12 and float(envs[-1].box_height) == pytest.approx(0.40)
+    # --stages or --heights replace the preset's heights.
+    three = _cli.resolve_config(parse(["--backend", "native", "--stages", "3"]), laikago, mc)
+    assert three.heights is None and three.stages == 3
+    given = _cli.resolve_config(parse(["--backend", "native", "--heights", "0", "0.2"]), laikago, mc)
+    assert given.heights == (0.0, 0.2)
+    paper = _cli.resolve_config(parse(["--preset", "paper", "--backend", "native"]), laikago, mc)
+    assert (paper.heights, paper.restart_from) == (None, "best") and len(paper.stage_envs(laikago)) == 9
     plain = _cli.resolve_config(parse(["--backend", "native"]), cheetah, mc)
     assert (plain.retime, plain.retime_failed, plain.restart_patience) == (0, False, None)
     assert not _cli.resolve_config(parse(["--no-retime-failed"]), laikago, mc).retime_failed
