@@ -234,6 +234,29 @@ def test_height_sweep_finds_how_far_a_jump_reaches_in_box_height(laikago, count_
     assert min(r["body_contact_time_s"][:2] + r["body_contact_time_s"][3:]) > 1.0
 
 
+def test_the_25mm_chain_jumps_succeed_on_their_own_boxes_under_the_fast_preset(laikago):
+    # The run from the 0.30 m jump in 25 mm steps (docs/RESULTS.md): each stage's best passes the
+    # fast preset's test (settled at the goal, upright, trunk on the box at most 0.1 s) on its box;
+    # the 0.35 m jump on the 0.3625 m box too, the 0.40 m vault on no box 12.5 mm off.
+    from experiments.presets import PRESETS, task_preset
+
+    task = dataclasses.replace(
+        laikago, max_body_contact=task_preset("fast", laikago.name)["max_body_contact"]
+    )
+    options = mc.FitnessOptions(**PRESETS["fast"]["fitness"][laikago.name])
+    fitness = mc.make_fitness(task, 20, "native", options=options)
+    name = "laikago_cpu_native_256_0.325-0.40m_from_0.30m_knots.npz"
+    for stage, height in enumerate((0.325, 0.35, 0.375, 0.40)):
+        knots = _result_knots(name, f"curriculum_stage{stage}_best_knots")
+        m = fitness.metrics(knots[None], height)
+        assert bool(m.success[0]), height
+        assert float(m.body_contact_time[0]) <= 0.1 and float(m.goal_distance[0]) < task.success_radius
+    r = mc.height_sweep(fitness, _result_knots(name, "curriculum_stage1_best_knots"), 0.35, [0.0, 0.0125])
+    assert r["success"] == [True, True]
+    r = mc.height_sweep(fitness, _result_knots(name, "curriculum_stage3_best_knots"), 0.40, [-0.0125, 0.0])
+    assert r["success"] == [False, True] and r["band_m"] == [0.0, 0.0]
+
+
 def test_height_sweep_drops_boxes_outside_the_task_and_may_have_no_band(native_fitness, short_laikago):
     native_fitness, _ = native_fitness
     home = np.zeros(native_fitness.knot_shape, np.float32)  # the home pose held: never a success
