@@ -4,7 +4,8 @@ A preset fills every field of the run's configuration that no flag sets. ``fast`
 holds separate population / generation splits for the MJX and the native
 backend, utility options per task (``fitness``) and task options (``task``:
 retimed stage starts, restarts on stagnation, the success test's contact
-limit). The README's preset table says what each costs and what it solved.
+limit, the stages' box heights, and a task's own population / generation
+split per backend, which beats the backend's). The README's preset table says what each costs and what it solved.
 """
 
 from __future__ import annotations
