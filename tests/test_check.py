@@ -257,6 +257,25 @@ def test_the_25mm_chain_jumps_succeed_on_their_own_boxes_under_the_fast_preset(l
     assert r["success"] == [False, True] and r["band_m"] == [0.0, 0.0]
 
 
+def test_the_fast_preset_run_from_flat_ground_is_as_recorded(laikago):
+    # The fast preset's run from flat ground, seed 0 (docs/RESULTS.md): its bests for 0 to 0.20 m
+    # pass the preset's test on their boxes; its 0.25 m best stays on the box, 0.45 m short.
+    from experiments.presets import PRESETS, task_preset
+
+    task = dataclasses.replace(
+        laikago, max_body_contact=task_preset("fast", laikago.name)["max_body_contact"]
+    )
+    options = mc.FitnessOptions(**PRESETS["fast"]["fitness"][laikago.name])
+    fitness = mc.make_fitness(task, 20, "native", options=options)
+    name = "laikago_cpu_native_fast_preset_from_flat_seed0_knots.npz"
+    knots = np.stack([_result_knots(name, f"curriculum_stage{i}_best_knots") for i in range(6)])
+    for i, height in enumerate((0.0, 0.05, 0.10, 0.15, 0.20, 0.25)):
+        m = fitness.metrics(knots[i : i + 1], height)
+        assert bool(m.success[0]) == (i < 5), height
+    assert float(m.goal_distance[0]) == pytest.approx(0.445, abs=0.001)
+    assert float(m.max_height[0]) < 0.6 and float(m.body_contact_time[0]) == 0.0
+
+
 def test_height_sweep_drops_boxes_outside_the_task_and_may_have_no_band(native_fitness, short_laikago):
     native_fitness, _ = native_fitness
     home = np.zeros(native_fitness.knot_shape, np.float32)  # the home pose held: never a success
