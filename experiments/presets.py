@@ -53,7 +53,7 @@ PRESETS = {
         # optimum) carried one run from flat ground to 0.25 m, and a rise tolerance of 1 restarts a
         # best that only creeps up; no Laikago jump over a box of 0.10 m or more tolerates 5 mm of
         # box height, and steps of 25 mm above 0.25 m solved the 0.275 to 0.40 m boxes where steps
-        # of 50 mm had failed (docs/RESULTS.md). One run of all of it from flat ground: 0.25 m not.
+        # of 50 mm had failed (docs/RESULTS.md). Two runs of all of it from flat ground: 0.25, 0.10 m not.
         # A task's own population / generation split beats the backend's.
         "task": {
             "laikago_jump": {

@@ -274,6 +274,15 @@ def test_the_fast_preset_run_from_flat_ground_is_as_recorded(laikago):
         assert bool(m.success[0]) == (i < 5), height
     assert float(m.goal_distance[0]) == pytest.approx(0.445, abs=0.001)
     assert float(m.max_height[0]) < 0.6 and float(m.body_contact_time[0]) == 0.0
+    # Seed 1: 0 and 0.05 m solved; its 0.10 m best lands beyond the goal, outside the radius.
+    name = "laikago_cpu_native_fast_preset_from_flat_seed1_knots.npz"
+    knots = np.stack([_result_knots(name, f"curriculum_stage{i}_best_knots") for i in range(3)])
+    for i, height in enumerate((0.0, 0.05, 0.10)):
+        m = fitness.metrics(knots[i : i + 1], height)
+        assert bool(m.success[0]) == (i < 2), height
+    assert float(m.goal_distance[0]) == pytest.approx(0.277, abs=0.001)
+    assert task.success_radius == 0.25
+    assert float(m.uprightness[0]) > 0.9 and float(m.body_contact_time[0]) == 0.0
 
 
 def test_height_sweep_drops_boxes_outside_the_task_and_may_have_no_band(native_fitness, short_laikago):
