@@ -234,17 +234,22 @@ def test_height_sweep_finds_how_far_a_jump_reaches_in_box_height(laikago, count_
     assert min(r["body_contact_time_s"][:2] + r["body_contact_time_s"][3:]) > 1.0
 
 
-def test_the_25mm_chain_jumps_succeed_on_their_own_boxes_under_the_fast_preset(laikago):
-    # The run from the 0.30 m jump in 25 mm steps (docs/RESULTS.md): each stage's best passes the
-    # fast preset's test (settled at the goal, upright, trunk on the box at most 0.1 s) on its box;
-    # the 0.35 m jump on the 0.3625 m box too, the 0.40 m vault on no box 12.5 mm off.
+def _fast_preset_fitness(laikago):
+    """The Laikago's task and native fitness under the fast preset's utility and success test."""
     from experiments.presets import PRESETS, task_preset
 
     task = dataclasses.replace(
         laikago, max_body_contact=task_preset("fast", laikago.name)["max_body_contact"]
     )
     options = mc.FitnessOptions(**PRESETS["fast"]["fitness"][laikago.name])
-    fitness = mc.make_fitness(task, 20, "native", options=options)
+    return task, mc.make_fitness(task, 20, "native", options=options)
+
+
+def test_the_25mm_chain_jumps_succeed_on_their_own_boxes_under_the_fast_preset(laikago):
+    # The run from the 0.30 m jump in 25 mm steps (docs/RESULTS.md): each stage's best passes the
+    # fast preset's test (settled at the goal, upright, trunk on the box at most 0.1 s) on its box;
+    # the 0.35 m jump on the 0.3625 m box too, the 0.40 m vault on no box 12.5 mm off.
+    task, fitness = _fast_preset_fitness(laikago)
     name = "laikago_cpu_native_256_0.325-0.40m_from_0.30m_knots.npz"
     for stage, height in enumerate((0.325, 0.35, 0.375, 0.40)):
         knots = _result_knots(name, f"curriculum_stage{stage}_best_knots")
@@ -260,13 +265,7 @@ def test_the_25mm_chain_jumps_succeed_on_their_own_boxes_under_the_fast_preset(l
 def test_the_fast_preset_run_from_flat_ground_is_as_recorded(laikago):
     # The fast preset's run from flat ground, seed 0 (docs/RESULTS.md): its bests for 0 to 0.20 m
     # pass the preset's test on their boxes; its 0.25 m best stays on the box, 0.45 m short.
-    from experiments.presets import PRESETS, task_preset
-
-    task = dataclasses.replace(
-        laikago, max_body_contact=task_preset("fast", laikago.name)["max_body_contact"]
-    )
-    options = mc.FitnessOptions(**PRESETS["fast"]["fitness"][laikago.name])
-    fitness = mc.make_fitness(task, 20, "native", options=options)
+    task, fitness = _fast_preset_fitness(laikago)
     name = "laikago_cpu_native_fast_preset_from_flat_seed0_knots.npz"
     knots = np.stack([_result_knots(name, f"curriculum_stage{i}_best_knots") for i in range(6)])
     for i, height in enumerate((0.0, 0.05, 0.10, 0.15, 0.20, 0.25)):
