@@ -267,17 +267,15 @@ def test_the_fast_preset_run_from_flat_ground_is_as_recorded(laikago):
     # pass the preset's test on their boxes; its 0.25 m best stays on the box, 0.45 m short.
     task, fitness = _fast_preset_fitness(laikago)
     name = "laikago_cpu_native_fast_preset_from_flat_seed0_knots.npz"
-    knots = np.stack([_result_knots(name, f"curriculum_stage{i}_best_knots") for i in range(6)])
     for i, height in enumerate((0.0, 0.05, 0.10, 0.15, 0.20, 0.25)):
-        m = fitness.metrics(knots[i : i + 1], height)
+        m = fitness.metrics(_result_knots(name, f"curriculum_stage{i}_best_knots")[None], height)
         assert bool(m.success[0]) == (i < 5), height
     assert float(m.goal_distance[0]) == pytest.approx(0.445, abs=0.001)
     assert float(m.max_height[0]) < 0.6 and float(m.body_contact_time[0]) == 0.0
     # Seed 1: 0 and 0.05 m solved; its 0.10 m best lands beyond the goal, outside the radius.
     name = "laikago_cpu_native_fast_preset_from_flat_seed1_knots.npz"
-    knots = np.stack([_result_knots(name, f"curriculum_stage{i}_best_knots") for i in range(3)])
     for i, height in enumerate((0.0, 0.05, 0.10)):
-        m = fitness.metrics(knots[i : i + 1], height)
+        m = fitness.metrics(_result_knots(name, f"curriculum_stage{i}_best_knots")[None], height)
         assert bool(m.success[0]) == (i < 2), height
     assert float(m.goal_distance[0]) == pytest.approx(0.277, abs=0.001)
     assert task.success_radius == 0.25
