@@ -206,6 +206,14 @@ def build_parser(task_name: str, description: str) -> argparse.ArgumentParser:
         "preset only",
     )
     p.add_argument(
+        "--split-failed",
+        type=int,
+        help="split a failed step up to this many times in all: a stage halfway between the last "
+        "solved box and the failed one is inserted, then the failed box is tried again from its best; "
+        "each gets the stage's generations and the baseline's budget grows to match (0, the default, "
+        "is off)",
+    )
+    p.add_argument(
         "--refine-steps",
         type=int,
         help="after each stage's CMA-ES, refine its best by this many gradient steps through MJX "
@@ -339,6 +347,9 @@ def resolve_config(args, task, mc):
         "retime_failed": args.retime_failed
         if args.retime_failed is not None
         else task_opts.get("retime_failed", False),
+        "split_failed": args.split_failed
+        if args.split_failed is not None
+        else task_opts.get("split_failed", 0),
         "fitness_options": _fitness_options(args, mc, preset.get("fitness", {}).get(task.name, {})),
     }
     if fields["fitness_options"].mjx_impl == "warp" and resolved_backend == "mjx":
@@ -553,6 +564,7 @@ def main(task_name: str, description: str, argv=None) -> int:
         f"stalled generations (a rise of more than {config.restart_tol}) from the "
         f"{config.restart_from}; retime up to {config.retime} knot intervals"
         + (" (a failed best too)" if config.retime_failed and config.retime else "")
+        + (f"; split a failed step up to {config.split_failed} times" if config.split_failed else "")
     )
     if config.refine is not None:
         rc = config.refine

@@ -86,7 +86,7 @@ class CurriculumConfig:
         ``stages`` is given).
       axes: further interpolated fields (friction, force limits), each an
         :class:`EnvAxis`; box height is interpolated through ``heights``.
-      generations: K, generations per stage (the baseline gets M x K).
+      generations: K, generations per stage (the baseline gets M x K, or (M + split_failed) x K).
       population: members per generation; default CMA-ES's for the dimension.
       sigma: initial step size at every stage start, knot units (rad for the Laikago).
       sigma_max: upper bound on the step size during the search (the strategy's
@@ -133,6 +133,14 @@ class CurriculumConfig:
         counted in ``env_steps``): the retiming that succeeds with the highest
         objective replaces it, or, if none succeeds, the highest-scoring one
         if it beats the best. Off by default; the baseline gets the same rule.
+      split_failed: how many times in all the run may split a failed step
+        (0, the default, is off): when a stage fails after a solved one, a
+        stage at the midpoint of the two environments is inserted, started
+        from the solved stage's best, and then the failed environment is tried
+        again from the inserted stage's best (an inserted stage that fails is
+        split the same way). Each inserted stage and each retry gets K
+        generations, so the baseline's budget grows to ``(M + split_failed) x K``
+        generations: never less than the curriculum may spend.
       refine: a :class:`~mjx_curriculum.refine.RefineConfig` to refine each
         stage's best by gradient ascent after CMA-ES; default none (off).
       check: a :class:`~mjx_curriculum.check.CheckConfig`: each stage's best
@@ -164,6 +172,7 @@ class CurriculumConfig:
     restart_tol: float = 0.0
     retime: int = 0
     retime_failed: bool = False
+    split_failed: int = 0
     refine: refine_lib.RefineConfig | None = None
     check: check_lib.CheckConfig | None = None
     fitness_options: fitness_lib.FitnessOptions = dataclasses.field(
@@ -226,6 +235,12 @@ class CurriculumConfig:
             raise ValueError(f"retime must be an integer >= 0, got {self.retime!r}")
         if not isinstance(self.retime_failed, bool):
             raise ValueError(f"retime_failed must be a bool, got {self.retime_failed!r}")
+        if (
+            not isinstance(self.split_failed, int)
+            or isinstance(self.split_failed, bool)
+            or self.split_failed < 0
+        ):
+            raise ValueError(f"split_failed must be an integer >= 0, got {self.split_failed!r}")
         if self.retime > self.num_points - 2:
             raise ValueError(
                 f"retime must be at most num_points - 2 = {self.num_points - 2} (the first and last "

@@ -6,7 +6,10 @@ strategy at the zero knots (the home pose held) or at ``initial_knots``; every l
 with its mean at the previous stage's best member and sigma reset to
 ``config.sigma`` (``keep_covariance`` carries CMA-ES's covariance over). A stage
 fails when its best member is not a success; the run then stops unless
-``continue_on_failure``. With ``restart_patience`` the strategy restarts inside
+``continue_on_failure``, or, with ``split_failed``, splits the failed step: a
+stage halfway between the last solved environment and the failed one is
+inserted, started from the solved stage's best, and the failed environment is
+tried again from the inserted stage's best. With ``restart_patience`` the strategy restarts inside
 a stage whenever its best has not improved for that many generations: mean at
 the stage's best member, step size back to ``restart_sigma`` (default
 ``sigma``), covariance the identity, a fresh key; with ``restart_from="start"``
@@ -102,6 +105,7 @@ def _run(
             and not (k == "restart_from" and v == "best")
             and not (k == "restart_tol" and v == 0)
             and not (k == "retime_failed" and not v)
+            and not (k == "split_failed" and v == 0)
         }
         searched["fitness_options"] = {
             k: v
@@ -223,6 +227,10 @@ def _run(
         "retime": None,
         "retime_rollouts": 0,
         "nominal_rollouts": 0,  # single-episode rollouts beyond the generations (retime_failed)
+        # The stages to run, in order: each an environment and the configured stage it attempts
+        # (None: inserted by a split). Splits insert into it; the checkpoint keeps it.
+        "schedule": [{"env": _env_dict(e), "planned": i} for i, e in enumerate(envs)],
+        "splits": 0,
     }
     start = jnp.asarray(start_knots.reshape(-1))
     carry = fresh_carry(0, start, None, -np.inf)
@@ -232,6 +240,10 @@ def _run(
         progress_state.setdefault("retime", None)
         progress_state.setdefault("retime_rollouts", 0)
         progress_state.setdefault("nominal_rollouts", 0)
+        progress_state.setdefault(
+            "schedule", [{"env": _env_dict(e), "planned": i} for i, e in enumerate(envs)]
+        )
+        progress_state.setdefault("splits", 0)
     else:
         with search_lib.CompileTimer() as start_timer:  # the start's evaluations compile too (on MJX)
             start_knots, progress_state["retime"] = retimed(start_knots, envs[0], 0)
@@ -252,7 +264,8 @@ def _run(
                 if host.interrupted:  # asked before this run started: nothing new to save
                     _stop()
                 stage = progress_state["stage"]
-                env = envs[stage]
+                schedule = progress_state["schedule"]
+                env = EnvParams(**schedule[stage]["env"])
                 # A resumed stage keeps the time it ran before the interruption (to its last save).
                 stage_t0 = time.perf_counter() - progress_state.get("stage_elapsed", 0.0)
                 m = None  # the evaluation of the best knots that decides the stage, once made
@@ -322,22 +335,35 @@ def _run(
                     # After the stage's clock: the check is not part of its time to solve.
                     check=None if checker is None else checker(best_knots, env, stage),
                     retime=progress_state["retime"],
+                    planned=schedule[stage]["planned"],
                     **search_lib.episode_summary(search, best_knots, env, config.seed, stage),
                 )
                 stage_results.append(result)
                 host.solved += int(result.success)
                 progress_state["stages"].append(result.to_json())
-                if stage == len(envs) - 1 or (stop_on_failure and not result.success):
+                split = None
+                if not result.success and progress_state["splits"] < config.split_failed:
+                    split = _split(stage_results, schedule[stage])
+                if split is not None:
+                    # The midpoint, from the last solved stage's best, then the failed one again.
+                    last_solved, midpoint = split
+                    retry = dict(schedule[stage])
+                    schedule[stage + 1 : stage + 1] = [{"env": midpoint, "planned": None}, retry]
+                    progress_state["splits"] += 1
+                    best_knots = last_solved.best_knots
+                if split is None and (stage == len(schedule) - 1 or (stop_on_failure and not result.success)):
                     progress_state["done"] = True
                 else:
                     next_stage = stage + 1
-                    warm_knots, progress_state["retime"] = retimed(best_knots, envs[next_stage], next_stage)
+                    next_env = EnvParams(**schedule[next_stage]["env"])
+                    task.check_env(next_env)
+                    warm_knots, progress_state["retime"] = retimed(best_knots, next_env, next_stage)
                     warm = jnp.asarray(warm_knots.reshape(-1))
                     # Utility of the warm start in the new environment: the paper's "drop".
-                    progress_state["initial_utility"] = utility_of(warm, envs[next_stage])
+                    progress_state["initial_utility"] = utility_of(warm, next_env)
                     progress_state["initial_knots"] = warm_knots.reshape(-1).tolist()
                     carry = fresh_carry(
-                        next_stage, warm, carry["es"], objective_of(warm, envs[next_stage], next_stage)
+                        next_stage, warm, carry["es"], objective_of(warm, next_env, next_stage)
                     )
                     progress_state.update(
                         stage=next_stage, generation=0, best=[], mean=[], sigma=[], stage_elapsed=0.0
@@ -355,7 +381,7 @@ def _run(
             host.progress = None
             if checkpointer is not None:
                 checkpointer.close()
-    failed = next((s.index for s in stage_results if not s.success), None)
+    failed = CurriculumResult.first_unrecovered_failure(stage_results)
     return CurriculumResult(
         run=run,
         task=task.name,
@@ -378,6 +404,24 @@ def _run(
 # The curriculum and its baseline share one check (and so its compiled programs: on a GPU an MJX
 # compile costs 15 to 45 s). Every argument is hashable: the task by identity, the configs by value.
 _check_for = functools.lru_cache(maxsize=8)(check_lib.make_check)
+
+
+def _env_dict(env: EnvParams) -> dict[str, float]:
+    return {k: float(getattr(env, k)) for k in ENV_FIELDS}
+
+
+def _split(stages: list[StageResult], failed: dict) -> tuple[StageResult, dict[str, float]] | None:
+    """Where a split of the failed ``failed`` schedule entry goes: the last solved stage and the
+    environment halfway from it to the failed one; None without a solved stage or room between them."""
+    solved = next((s for s in reversed(stages) if s.success), None)
+    if solved is None:
+        return None
+    a, b = solved.env, failed["env"]
+    midpoint = {k: 0.5 * (a[k] + b[k]) for k in b}
+    # Below a millimetre (or a part in 10^4 of a scale) the midpoint is the same task again.
+    if all(abs(b[k] - a[k]) < 1e-3 for k in b):
+        return None
+    return solved, midpoint
 
 
 def _retiming_choice(scores: np.ndarray, success: np.ndarray) -> int:
@@ -501,7 +545,7 @@ def run_baseline(
         config,
         "baseline",
         [envs[-1]],
-        config.generations * len(envs),
+        config.generations * (len(envs) + config.split_failed),
         False,
         checkpoint_dir,
         progress,

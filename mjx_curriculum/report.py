@@ -37,6 +37,7 @@ _STAGE = {
     ],
     "properties": {
         "index": {"type": "integer", "minimum": 0},
+        "planned": {"type": ["integer", "null"], "minimum": 0},
         "env": {"type": "object", "required": ["box_height", "friction_scale", "force_scale"]},
         "generations": {"type": "integer", "minimum": 1},
         "best_utility": {"type": "number"},
@@ -361,6 +362,9 @@ def summary_table(result: CurriculumResult) -> str:
             row += f" {('yes' if replay['success'] else 'no') if replay else '-':>6}"
             row += f" {100 * perturbed['success_rate']:>11.0f}" if perturbed else f" {'-':>11}"
         lines.append(row)
+    inserted = [str(s.index) for s in result.stages if s.planned is None]
+    if inserted:
+        lines.append(f"  inserted by a split of a failed step: stage {', '.join(inserted)}")
     for s in result.stages:
         r = s.refinement
         if r is not None:

@@ -69,6 +69,9 @@ class StageResult:
     check: dict[str, Any] | None = None  # replay and perturbed episodes (CurriculumConfig.check)
     retime: dict[str, Any] | None = None  # how the stage's start was retimed (CurriculumConfig.retime)
     final_retime: dict[str, Any] | None = None  # a failed best's retiming (CurriculumConfig.retime_failed)
+    # Which of the configured stages this one attempted (its index in the run's list of environments);
+    # None for a stage that a split inserted (CurriculumConfig.split_failed).
+    planned: int | None = None
 
     def summary(self) -> dict[str, Any]:
         """Every field but the arrays, under its ``metrics.json`` name (times in ``*_s``)."""
@@ -93,6 +96,8 @@ class StageResult:
             key = _JSON_NAMES.get(f.name, f.name)
             if key in d:
                 kwargs[f.name] = np.asarray(d[key], np.float32) if f.name in _ARRAYS else d[key]
+        if "planned" not in d:  # written before splits existed: every stage was the configured one
+            kwargs["planned"] = kwargs["index"]
         return cls(**kwargs)
 
 
@@ -106,20 +111,34 @@ class CurriculumResult:
     population: int
     config: dict[str, Any]
     stages: list[StageResult]
-    planned_stages: int
-    failed_stage: int | None  # first stage whose best member failed
+    planned_stages: int  # the configured stages; splits (CurriculumConfig.split_failed) add to these
+    # The first stage whose best member failed and whose environment no later stage solved (a split's
+    # retry can solve it); None when there is none.
+    failed_stage: int | None
     wall_time: float
     compile_time: float
     env_steps: int
 
     @property
     def solved(self) -> bool:
-        """Every planned stage ran and the last one succeeded."""
-        return len(self.stages) == self.planned_stages and self.stages[-1].success
+        """The last configured stage ran and succeeded."""
+        return (
+            bool(self.stages)
+            and self.stages[-1].success
+            and self.stages[-1].planned == self.planned_stages - 1
+        )
 
     @property
     def best_knots(self) -> np.ndarray:
         return self.stages[-1].best_knots
+
+    @staticmethod
+    def first_unrecovered_failure(stages: list[StageResult]) -> int | None:
+        """The index of the first failed stage whose environment no later stage solved, or None."""
+        for i, s in enumerate(stages):
+            if not s.success and not any(t.success and t.env == s.env for t in stages[i + 1 :]):
+                return s.index
+        return None
 
     def last_solved(self) -> StageResult | None:
         solved = [s for s in self.stages if s.success]

@@ -10,11 +10,13 @@ import time
 from pathlib import Path
 
 import jax.numpy as jnp
+import jsonschema
 import numpy as np
 import pytest
 
 import mjx_curriculum as mc
 from mjx_curriculum import curriculum as cur
+from mjx_curriculum import report
 from mjx_curriculum import search as search_lib
 from mjx_curriculum.config import SOLVED_CHECK_EVERY
 
@@ -155,6 +157,9 @@ def test_strategies_by_name(tiny_task, strategy):
         ({"restart_tol": -1.0}, "restart_tol"),
         ({"restart_tol": float("nan")}, "restart_tol"),
         ({"restart_sigma": 0.5, "sigma_max": 0.3}, "restart_sigma"),
+        ({"split_failed": -1}, "split_failed"),
+        ({"split_failed": True}, "split_failed"),
+        ({"split_failed": 1.5}, "split_failed"),
     ],
 )
 def test_config_validation(kwargs, match):
@@ -557,7 +562,116 @@ def test_fingerprint_leaves_out_options_at_their_old_defaults(tmp_path, tiny_tas
     config = mc.CurriculumConfig(**dict(TINY, heights=(0.0,), generations=1))
     mc.run_curriculum(tiny_task, config, checkpoint_dir=tmp_path / "a")
     assert not {"mjx_impl", "speed_penalty", "contact_penalty"} & set(seen[-1]["fitness_options"])
-    assert "retime" not in seen[-1]
+    assert "retime" not in seen[-1] and "split_failed" not in seen[-1]
     warp = dataclasses.replace(config, fitness_options=mc.FitnessOptions(mjx_impl="warp"))
     mc.run_curriculum(tiny_task, warp, checkpoint_dir=tmp_path / "b")
     assert seen[-1]["fitness_options"]["mjx_impl"] == "warp"
+
+
+class _StepLimited(search_lib.Search):
+    """A search whose success test also fails any box more than ``STEP`` m above the tallest one it
+    has passed (every other state passes): a curriculum whose steps are too tall fails, and one whose
+    steps are split in half succeeds. The tallest box is kept on the class, so that a run stopped and
+    resumed sees one history."""
+
+    STEP = 0.03
+    tallest = 0.0
+
+    def __init__(self, *args, **kwargs):
+        super().__init__(*args, **kwargs)
+        evaluate, cls = self.evaluate, type(self)
+
+        def limited(knots, env):
+            m = evaluate(knots, env)
+            h = float(env.box_height)
+            ok = h <= cls.tallest + cls.STEP + 1e-9
+            if ok and bool(np.all(m.success)):
+                cls.tallest = max(cls.tallest, h)
+            return m._replace(success=m.success & ok)
+
+        self.evaluate = limited
+
+
+@pytest.fixture
+def step_limited(tiny_task, monkeypatch):
+    easy = dataclasses.replace(
+        tiny_task, success_radius=1e3, upright_angle=np.pi, clearance=-1e3, settle_speed=1e6, max_tilt=np.pi
+    )
+    monkeypatch.setattr(search_lib, "Search", _StepLimited)
+
+    def reset():
+        _StepLimited.tallest = 0.0
+
+    reset()
+    return easy, reset
+
+
+def test_split_failed_inserts_the_midpoint_and_retries(step_limited):
+    easy, _ = step_limited
+    config = mc.CurriculumConfig(**dict(TINY, generations=2), split_failed=3)
+    r = mc.run_curriculum(easy, config)
+    # 0.05 is one step too tall from 0: 0.025 is inserted, then 0.05 again; likewise 0.10 from 0.05.
+    assert [s.env["box_height"] for s in r.stages] == pytest.approx([0.0, 0.05, 0.025, 0.05, 0.1, 0.075, 0.1])
+    assert [s.success for s in r.stages] == [True, False, True, True, False, True, True]
+    assert [s.planned for s in r.stages] == [0, 1, None, 1, 2, None, 2]
+    assert [s.index for s in r.stages] == list(range(7))
+    assert r.solved and r.failed_stage is None and r.planned_stages == 3
+    # An inserted stage starts from the last solved best, not the failed one; the retry from the
+    # inserted stage's best.
+    np.testing.assert_array_equal(r.stages[2].initial_knots, r.stages[0].best_knots)
+    np.testing.assert_array_equal(r.stages[3].initial_knots, r.stages[2].best_knots)
+    np.testing.assert_array_equal(r.stages[5].initial_knots, r.stages[3].best_knots)
+    assert r.env_steps == 7 * 2 * 8 * easy.num_steps * easy.n_substeps
+    assert "inserted by a split of a failed step: stage 2, 5" in report.summary_table(r)
+    jsonschema.validate(
+        {
+            "schema_version": 1,
+            "task": easy.name,
+            "device": "cpu",
+            "curriculum": r.summary(),
+            "baseline": None,
+        },
+        report.METRICS_SCHEMA,
+    )
+
+
+def test_split_failed_stops_when_its_splits_are_spent(step_limited):
+    easy, reset = step_limited
+    r = mc.run_curriculum(easy, mc.CurriculumConfig(**dict(TINY, generations=2), split_failed=1))
+    assert [s.env["box_height"] for s in r.stages] == pytest.approx([0.0, 0.05, 0.025, 0.05, 0.1])
+    assert not r.solved and r.failed_stage == 4  # the failure at 0.05 was recovered, 0.10's was not
+    # Off (the default), the run stops at the first failure, as it always did.
+    reset()
+    off = mc.run_curriculum(easy, mc.CurriculumConfig(**dict(TINY, generations=2)))
+    assert [s.success for s in off.stages] == [True, False] and off.failed_stage == 1
+    # A first stage that fails has no solved stage to split from.
+    reset()
+    first = mc.run_curriculum(
+        easy, mc.CurriculumConfig(**dict(TINY, heights=(0.05, 0.1), generations=2), split_failed=2)
+    )
+    assert len(first.stages) == 1 and first.failed_stage == 0
+
+
+def test_split_failed_gives_the_baseline_the_larger_budget(step_limited):
+    easy, _ = step_limited
+    b = mc.run_baseline(easy, mc.CurriculumConfig(**dict(TINY, generations=2), split_failed=2))
+    assert b.stages[0].generations == 2 * (3 + 2)
+
+
+def test_split_failed_survives_a_stop_and_resume(step_limited, tmp_path):
+    easy, reset = step_limited
+    config = mc.CurriculumConfig(**dict(TINY, generations=2, checkpoint_every=1), split_failed=3)
+    reference = mc.run_curriculum(easy, config)
+
+    def ask(p):
+        if (p.stage, p.generation) == (3, 1):  # in the retry after the first split
+            mc.request_stop()
+
+    reset()
+    with pytest.raises(KeyboardInterrupt):
+        mc.run_curriculum(easy, config, checkpoint_dir=tmp_path / "c", progress=ask)
+    result = mc.run_curriculum(easy, config, checkpoint_dir=tmp_path / "c")
+    assert [s.env for s in result.stages] == [s.env for s in reference.stages]
+    assert [s.planned for s in result.stages] == [s.planned for s in reference.stages]
+    for a, b in zip(result.stages, reference.stages, strict=True):
+        np.testing.assert_array_equal(a.best_knots, b.best_knots)

@@ -119,6 +119,7 @@ def test_cheetah_command_runs(tmp_path):
         (["--mass-noise", "-0.1"], "mass_noise"),
         (["--retime", "-1"], "retime"),
         (["--retime", "19"], "retime must be at most"),
+        (["--split-failed", "-1"], "split_failed"),
         (["--speed-penalty", "-2"], "speed_penalty"),
         (["--mjx-impl", "cuda"], "invalid choice"),
     ],
@@ -230,6 +231,8 @@ def test_fast_preset_laikago_stage_starts_restarts_and_contact_limit():
     assert not _cli.resolve_config(parse(["--no-retime-failed"]), laikago, mc).retime_failed
     assert _cli.resolve_config(parse(["--retime-failed", "--retime", "2"]), cheetah, mc).retime_failed
     assert (plain.fitness_options.speed_penalty, plain.fitness_options.contact_penalty) == (0.0, 0.0)
+    assert plain.split_failed == 0
+    assert _cli.resolve_config(parse(["--split-failed", "3"]), laikago, mc).split_failed == 3
     # 0 switches the preset's stage-start retiming and restarts off.
     off = _cli.resolve_config(parse(["--retime", "0", "--restart-patience", "0"]), laikago, mc)
     assert (off.retime, off.restart_patience) == (0, None)
