@@ -39,7 +39,7 @@ def build_parser(task_name: str, description: str) -> argparse.ArgumentParser:
         help="paper, fast (default) or quick; flags below override it. fast also sets sigma 0.1 and "
         "options per task (Laikago: orientation 2, joints 0.25, final +10, settle +20, tilt penalty "
         "100, speed penalty 10, contact penalty 10, max body contact 0.1 s, retime 5 (a failed best too), restart "
-        "patience 50 from the stage's start with a rise tolerance of 1, 12 stages in 50 then 25 mm "
+        "patience 50 from the stage's start with a rise tolerance of 1, up to 6 splits of a failed step, 12 stages in 50 then 25 mm "
         "steps, 300 generations, native population 256; cheetah: settle +20); paper and quick keep "
         "the paper's utility",
     )
@@ -211,7 +211,7 @@ def build_parser(task_name: str, description: str) -> argparse.ArgumentParser:
         help="split a failed step up to this many times in all: a stage halfway between the last "
         "solved box and the failed one is inserted, then the failed box is tried again from its best; "
         "each gets the stage's generations and the baseline's budget grows to match (0, the default, "
-        "is off)",
+        "is off, except the Laikago's fast preset: 6)",
     )
     p.add_argument(
         "--refine-steps",

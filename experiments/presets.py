@@ -53,7 +53,8 @@ PRESETS = {
         # optimum) carried one run from flat ground to 0.25 m, and a rise tolerance of 1 restarts a
         # best that only creeps up; no Laikago jump over a box of 0.10 m or more tolerates 5 mm of
         # box height, and steps of 25 mm above 0.25 m solved the 0.275 to 0.40 m boxes where steps
-        # of 50 mm had failed (docs/RESULTS.md). Two runs of all of it from flat ground: 0.25, 0.10 m not.
+        # of 50 mm had failed (docs/RESULTS.md). Two runs of all of it from flat ground: 0.25, 0.10 m not;
+        # the seed that stopped at 0.10 m, with a failed step split (0.075 m inserted), solved 0.10 m.
         # A task's own population / generation split beats the backend's.
         "task": {
             "laikago_jump": {
@@ -63,6 +64,7 @@ PRESETS = {
                 "restart_from": "start",
                 "restart_tol": 1.0,
                 "max_body_contact": 0.1,
+                "split_failed": 6,
                 "heights": (0.0, 0.05, 0.10, 0.15, 0.20, 0.25, 0.275, 0.30, 0.325, 0.35, 0.375, 0.40),
                 "native": {"generations": 300, "population": 256},
                 "mjx": {"generations": 300},
