@@ -284,18 +284,24 @@ def test_the_fast_preset_run_from_flat_ground_is_as_recorded(laikago):
 
 def test_the_split_run_from_flat_ground_is_as_recorded(laikago):
     # Seed 1 again with its failed step split (docs/RESULTS.md): the same first three stages as the
-    # run without splits, then 0.075 m inserted and solved, and 0.10 m solved on the retry.
+    # run without splits, then 0.075 m inserted and solved, 0.10 m solved on the retry, 0.15 m
+    # failed on the box, and 0.125 m inserted and solved.
     _, fitness = _fast_preset_fitness(laikago)
     split = "laikago_cpu_native_fast_preset_split_seed1_knots.npz"
     plain = "laikago_cpu_native_fast_preset_from_flat_seed1_knots.npz"
     for i in range(3):
         key = f"curriculum_stage{i}_best_knots"
         np.testing.assert_array_equal(_result_knots(split, key), _result_knots(plain, key))
-    for i, height, solved in ((2, 0.10, False), (3, 0.075, True), (4, 0.10, True)):
+    outcomes = ((2, 0.10, False), (3, 0.075, True), (4, 0.10, True), (5, 0.15, False), (6, 0.125, True))
+    metrics = {}
+    for i, height, solved in outcomes:
         m = fitness.metrics(_result_knots(split, f"curriculum_stage{i}_best_knots")[None], height)
         assert bool(m.success[0]) == solved, (i, height)
         assert float(m.body_contact_time[0]) == 0.0
-    assert float(m.goal_distance[0]) < 0.05 and float(m.max_height[0]) > 0.6
+        metrics[i] = m
+    assert float(metrics[4].goal_distance[0]) < 0.05 and float(metrics[4].max_height[0]) > 0.6
+    assert float(metrics[5].goal_distance[0]) == pytest.approx(0.496, abs=0.001)
+    assert float(metrics[6].max_height[0]) > 0.7
 
 
 def test_height_sweep_drops_boxes_outside_the_task_and_may_have_no_band(native_fitness, short_laikago):
