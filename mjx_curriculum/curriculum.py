@@ -306,7 +306,7 @@ def _run(
                     best_knots, m, refinement = search_lib.refine_stage(search, best_knots, m, env)
                 result = StageResult(
                     index=stage,
-                    env={k: float(getattr(env, k)) for k in ENV_FIELDS},
+                    env=_env_dict(env),
                     generations=progress_state["generation"],
                     best_utility=float(m.utility[0]),
                     success=bool(m.success[0]),
@@ -418,7 +418,7 @@ def _split(stages: list[StageResult], failed: dict) -> tuple[StageResult, dict[s
         return None
     a, b = solved.env, failed["env"]
     midpoint = {k: 0.5 * (a[k] + b[k]) for k in b}
-    # Below a millimetre (or a part in 10^4 of a scale) the midpoint is the same task again.
+    # Below a millimetre (or a part in 10^3 of a scale) the midpoint is the same task again.
     if all(abs(b[k] - a[k]) < 1e-3 for k in b):
         return None
     return solved, midpoint
