@@ -23,6 +23,13 @@ from mjx_curriculum.config import SOLVED_CHECK_EVERY
 TINY = dict(heights=(0.0, 0.05, 0.1), generations=3, population=8, backend="native", seed=3)
 
 
+def _always_succeeds(task):
+    """``task`` with a success test that every state passes."""
+    return dataclasses.replace(
+        task, success_radius=1e3, upright_angle=np.pi, clearance=-1e3, settle_speed=1e6, max_tilt=np.pi
+    )
+
+
 @pytest.fixture(scope="module")
 def tiny_task(short_cheetah):
     return short_cheetah
@@ -346,9 +353,7 @@ def test_restart_tol_restarts_a_search_that_only_creeps(tiny_task, where):
 
 def test_stop_when_solved(tiny_task):
     # A success test every state passes: each stage ends at its first chunk boundary.
-    easy = dataclasses.replace(
-        tiny_task, success_radius=1e3, upright_angle=np.pi, clearance=-1e3, settle_speed=1e6, max_tilt=np.pi
-    )
+    easy = _always_succeeds(tiny_task)
     config = dict(TINY, generations=6, checkpoint_every=2)
     quick = mc.run_curriculum(easy, mc.CurriculumConfig(**config, stop_when_solved=True))
     assert [s.generations for s in quick.stages] == [2, 2, 2] and quick.solved
@@ -387,9 +392,7 @@ def test_stop_when_solved_reports_the_evaluation_that_stopped(tiny_task, monkeyp
     # On a GPU, rollouts of a chaotic jump can differ from call to call: here every second look at
     # the same knots in the same environment says "failed". The stage must report the look that
     # stopped it, not contradict it with another.
-    easy = dataclasses.replace(
-        tiny_task, success_radius=1e3, upright_angle=np.pi, clearance=-1e3, settle_speed=1e6, max_tilt=np.pi
-    )
+    easy = _always_succeeds(tiny_task)
 
     class Flaky(search_lib.Search):
         def __init__(self, *args, **kwargs):
@@ -594,9 +597,7 @@ class _StepLimited(search_lib.Search):
 
 @pytest.fixture
 def step_limited(tiny_task, monkeypatch):
-    easy = dataclasses.replace(
-        tiny_task, success_radius=1e3, upright_angle=np.pi, clearance=-1e3, settle_speed=1e6, max_tilt=np.pi
-    )
+    easy = _always_succeeds(tiny_task)
     monkeypatch.setattr(search_lib, "Search", _StepLimited)
 
     def reset():
