@@ -304,6 +304,29 @@ def test_the_split_run_from_flat_ground_is_as_recorded(laikago):
     assert float(metrics[6].max_height[0]) > 0.7
 
 
+def test_the_split_run_continued_from_its_0125m_jump_is_as_recorded(laikago):
+    # The split run went on from its 0.125 m best (docs/RESULTS.md): every finished stage's best
+    # gives, on its own box, the utility, outcome and trunk contact that the run recorded; the seven
+    # solved ones (0.125 to 0.30 m) never touch the box with the trunk.
+    _, fitness = _fast_preset_fitness(laikago)
+    name = "laikago_cpu_native_fast_preset_split_seed1_cont"
+    results = Path(__file__).resolve().parents[1] / "benchmarks" / "results"
+    record = json.loads((results / f"{name}_metrics.json").read_text())
+    np.testing.assert_array_equal(
+        np.asarray(record["config"]["initial_knots"], np.float32),
+        _result_knots("laikago_cpu_native_fast_preset_split_seed1_knots.npz", "curriculum_stage6_best_knots"),
+    )
+    heights = [s["env"]["box_height"] for s in record["stages"]]
+    assert heights[:7] == [0.125, 0.1375, 0.15, 0.2, 0.25, 0.275, 0.3]
+    for stage in record["stages"]:
+        knots = _result_knots(f"{name}_knots.npz", f"curriculum_stage{stage['index']}_best_knots")
+        m = fitness.metrics(knots[None], stage["env"]["box_height"])
+        assert bool(m.success[0]) == stage["success"], stage["index"]
+        assert float(m.utility[0]) == pytest.approx(stage["best_utility"], abs=1e-3)
+        assert float(m.body_contact_time[0]) == pytest.approx(stage["body_contact_time_s"], abs=1e-6)
+    assert all(s["success"] and s["body_contact_time_s"] == 0.0 for s in record["stages"][:7])
+
+
 def test_height_sweep_drops_boxes_outside_the_task_and_may_have_no_band(native_fitness, short_laikago):
     native_fitness, _ = native_fitness
     home = np.zeros(native_fitness.knot_shape, np.float32)  # the home pose held: never a success
