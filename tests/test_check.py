@@ -270,16 +270,17 @@ def test_the_fast_preset_run_from_flat_ground_is_as_recorded(laikago):
     for i, height in enumerate((0.0, 0.05, 0.10, 0.15, 0.20, 0.25)):
         m = fitness.metrics(_result_knots(name, f"curriculum_stage{i}_best_knots")[None], height)
         assert bool(m.success[0]) == (i < 5), height
-    assert float(m.goal_distance[0]) == pytest.approx(0.445, abs=0.001)
-    assert float(m.max_height[0]) < 0.6 and float(m.body_contact_time[0]) == 0.0
-    # Seed 1: 0 and 0.05 m solved; its 0.10 m best lands beyond the goal, outside the radius.
+    # A failed best's end is chaotic: float64 C MuJoCo on another CPU ends it elsewhere (0.445 m short
+    # where the run was scored, its trunk never on the box; 0.439 m and 24 ms on an AMD EPYC); its
+    # outcome, far short and never high, does not change.
+    assert float(m.goal_distance[0]) > 0.4 and float(m.max_height[0]) < 0.6
+    # Seed 1: 0 and 0.05 m solved; its 0.10 m best ends outside the success radius (27 mm outside
+    # where the run was scored, 0.76 m from the goal on an AMD EPYC: the same chaos).
     name = "laikago_cpu_native_fast_preset_from_flat_seed1_knots.npz"
     for i, height in enumerate((0.0, 0.05, 0.10)):
         m = fitness.metrics(_result_knots(name, f"curriculum_stage{i}_best_knots")[None], height)
         assert bool(m.success[0]) == (i < 2), height
-    assert float(m.goal_distance[0]) == pytest.approx(0.277, abs=0.001)
-    assert task.success_radius == 0.25
-    assert float(m.uprightness[0]) > 0.9 and float(m.body_contact_time[0]) == 0.0
+    assert task.success_radius == 0.25 < float(m.goal_distance[0])
 
 
 def test_the_split_run_from_flat_ground_is_as_recorded(laikago):
@@ -306,8 +307,8 @@ def test_the_split_run_from_flat_ground_is_as_recorded(laikago):
 
 def test_the_split_run_continued_from_its_0125m_jump_is_as_recorded(laikago):
     # The split run went on from its 0.125 m best (docs/RESULTS.md): every finished stage's best
-    # gives, on its own box, the utility, outcome and trunk contact that the run recorded; the seven
-    # solved ones (0.125 to 0.30 m) never touch the box with the trunk.
+    # gives, on its own box, the outcome that the run recorded (and a success its utility); the trunk
+    # of a success never touches the box.
     _, fitness = _fast_preset_fitness(laikago)
     name = "laikago_cpu_native_fast_preset_split_seed1_cont"
     results = Path(__file__).resolve().parents[1] / "benchmarks" / "results"
@@ -322,8 +323,11 @@ def test_the_split_run_continued_from_its_0125m_jump_is_as_recorded(laikago):
         knots = _result_knots(f"{name}_knots.npz", f"curriculum_stage{stage['index']}_best_knots")
         m = fitness.metrics(knots[None], stage["env"]["box_height"])
         assert bool(m.success[0]) == stage["success"], stage["index"]
-        assert float(m.utility[0]) == pytest.approx(stage["best_utility"], abs=1e-3)
-        assert float(m.body_contact_time[0]) == pytest.approx(stage["body_contact_time_s"], abs=1e-6)
+        if stage["success"]:  # a failed best's end is chaotic across CPUs (above); a success settles
+            assert float(m.utility[0]) == pytest.approx(stage["best_utility"], rel=0.01)
+            assert float(m.body_contact_time[0]) == 0.0
+        else:
+            assert float(m.goal_distance[0]) > 0.25
     assert all(s["success"] and s["body_contact_time_s"] == 0.0 for s in record["stages"][:7])
 
 
