@@ -165,7 +165,8 @@ def build_parser(task_name: str, description: str) -> argparse.ArgumentParser:
         "--stop-when-solved",
         action="store_true",
         help="end a stage at the first checkpoint where its best member succeeds (time to solve); "
-        "without --checkpoint-every, looked at every 10 generations",
+        "looked at before the first generation (a warm start that already succeeds runs none) and "
+        "then at every checkpoint; without --checkpoint-every, every 10 generations",
     )
     p.add_argument(
         "--restart-patience",

@@ -104,10 +104,12 @@ class CurriculumConfig:
       checkpoint_every: generations between checkpoints (and the length of the
         compiled chunk); default K (one chunk per stage), or
         ``SOLVED_CHECK_EVERY`` (10) with ``stop_when_solved``.
-      stop_when_solved: end a stage at the first chunk boundary (every
-        ``checkpoint_every`` generations) where its best member is a success,
-        instead of running all K generations; the baseline likewise stops once
-        solved. Measures time to solve; the stage's ``generations`` is what ran.
+      stop_when_solved: end a stage at the first look where its best member is a
+        success, instead of running all K generations: one look before the
+        first generation (a warm start that already succeeds runs none), then one
+        at each chunk boundary (every ``checkpoint_every`` generations); the
+        baseline likewise stops once solved. Measures time to solve; the stage's
+        ``generations`` is what ran (0 for a start that succeeded).
       restart_patience: restart the strategy (see the module docstring) after
         this many generations without a better best member; default none
         (never). The stage's generation budget is unchanged.

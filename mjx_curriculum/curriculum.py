@@ -269,7 +269,11 @@ def _run(
                 # A resumed stage keeps the time it ran before the interruption (to its last save).
                 stage_t0 = time.perf_counter() - progress_state.get("stage_elapsed", 0.0)
                 m = None  # the evaluation of the best knots that decides the stage, once made
-                while progress_state["generation"] < generations:
+                if config.stop_when_solved and progress_state["generation"] == 0:
+                    # A warm start from an easier stage often solves this one already: a look before
+                    # the first generation ends such a stage with none run.
+                    m = search.evaluate(jnp.reshape(carry["best_x"], (1, *search.knot_shape)), env)
+                while progress_state["generation"] < generations and (m is None or not bool(m.success[0])):
                     gen = progress_state["generation"]
                     active = min(chunk, generations - gen)
                     carry, (best, mean, sigma) = search.advance(

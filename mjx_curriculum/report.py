@@ -39,7 +39,7 @@ _STAGE = {
         "index": {"type": "integer", "minimum": 0},
         "planned": {"type": ["integer", "null"], "minimum": 0},
         "env": {"type": "object", "required": ["box_height", "friction_scale", "force_scale"]},
-        "generations": {"type": "integer", "minimum": 1},
+        "generations": {"type": "integer", "minimum": 0},
         "best_utility": {"type": "number"},
         "initial_utility": {"type": "number"},
         "success": {"type": "boolean"},
@@ -266,8 +266,8 @@ def plot_curves(
 
     fig, ax = plt.subplots(figsize=(8, 4.5))
     if curriculum is not None:
-        start = last_label = 0
-        refined = False
+        start, last_label = 0, None
+        refined = at_start = False
         total = max(1, sum(len(st.best_per_generation) for st in curriculum.stages))
         if baseline is not None:
             total = max(total, len(baseline.stages[0].best_per_generation))
@@ -276,14 +276,17 @@ def plot_curves(
             color = "tab:blue" if s.success else "tab:red"
             best = _plottable(s.best_per_generation)
             ax.plot(gens, best, "-", color=color, lw=1.5)
+            if not len(gens):  # --stop-when-solved and a start that already succeeded: no generation
+                ax.plot(start + 0.5, s.initial_utility, "o", color=color, ms=4)
+                at_start = True
             r = s.refinement
             if r is not None and r["accepted"] and _is_number(r["utility_after"]):
-                ax.plot(gens[-1], r["utility_after"], "^", color=color, ms=6)
+                ax.plot(gens[-1] if len(gens) else start + 0.5, r["utility_after"], "^", color=color, ms=6)
                 refined = True
             ax.axvline(start + 0.5, color="0.8", lw=0.8, zorder=0)
             # Vertical labels above the axes, skipped where a stage starts too close to the last
             # labelled one: a stage of a few generations is a few pixels wide.
-            if start == 0 or start - last_label >= 0.02 * total:
+            if last_label is None or start - last_label >= 0.02 * total:
                 ax.text(
                     start + 1,
                     1.01,
@@ -297,6 +300,7 @@ def plot_curves(
                 )
                 last_label = start
             start += len(s.best_per_generation)
+        ax.set_xlim(0, total + 1)  # room for the labels when few generations (or none) ran
         # Legend entries for the colours drawn only.
         if any(s.success for s in curriculum.stages):
             ax.plot([], [], "-", color="tab:blue", label="curriculum (stage solved)")
@@ -304,6 +308,8 @@ def plot_curves(
             ax.plot([], [], "-", color="tab:red", label="curriculum (stage failed)")
         if refined:
             ax.plot([], [], "^", color="0.3", ls="none", label="after gradient refinement")
+        if at_start:
+            ax.plot([], [], "o", color="0.3", ls="none", ms=4, label="solved by its start (no generation)")
     if baseline is not None:
         s = baseline.stages[0]
         ax.plot(
@@ -314,6 +320,8 @@ def plot_curves(
             lw=1.2,
             label=f"baseline ({_height_label(s.env['box_height'])} m box{', solved' if s.success else ''})",
         )
+        if not len(s.best_per_generation):
+            ax.plot(0.5, s.initial_utility, "o", color="k", ms=4)
         r = s.refinement
         if r is not None and r["accepted"] and _is_number(r["utility_after"]):
             ax.plot(len(s.best_per_generation), r["utility_after"], "^", color="k", ms=6)

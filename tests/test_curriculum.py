@@ -351,19 +351,59 @@ def test_restart_tol_restarts_a_search_that_only_creeps(tiny_task, where):
     assert plain.restarts < 4
 
 
-def test_stop_when_solved(tiny_task):
-    # A success test every state passes: each stage ends at its first chunk boundary.
+def _judged_by(rule):
+    """A ``Search`` whose nominal success is also ``rule(seen, is_start)``: ``seen`` counts the looks
+    at these knots in this environment (this one included), ``is_start`` says whether they are the
+    first knots looked at there (the stage's start: its warm start)."""
+
+    class Judged(search_lib.Search):
+        def __init__(self, *args, **kwargs):
+            super().__init__(*args, **kwargs)
+            seen, starts, evaluate = {}, {}, self.evaluate
+
+            def judged(knots, env):
+                m = evaluate(knots, env)
+                flags = []
+                for k in np.asarray(knots):
+                    key = (k.tobytes(), float(env.box_height))
+                    seen[key] = seen.get(key, 0) + 1
+                    start = starts.setdefault(float(env.box_height), k.tobytes()) == k.tobytes()
+                    flags.append(rule(seen[key], start))
+                return m._replace(success=m.success & np.asarray(flags))
+
+            self.evaluate = judged
+
+    return Judged
+
+
+def test_stop_when_solved(tiny_task, monkeypatch, tmp_path):
+    # A success test every state passes: each stage's start already succeeds, so the look before
+    # the first generation ends every stage with none run.
     easy = _always_succeeds(tiny_task)
     config = dict(TINY, generations=6, checkpoint_every=2)
-    quick = mc.run_curriculum(easy, mc.CurriculumConfig(**config, stop_when_solved=True))
-    assert [s.generations for s in quick.stages] == [2, 2, 2] and quick.solved
-    assert all(s.best_per_generation.shape == (2,) for s in quick.stages)
-    assert quick.env_steps == 6 * 8 * easy.num_steps * easy.n_substeps
+    at_once = mc.run_curriculum(easy, mc.CurriculumConfig(**config, stop_when_solved=True))
+    assert [s.generations for s in at_once.stages] == [0, 0, 0] and at_once.solved
+    assert all(s.best_per_generation.shape == (0,) for s in at_once.stages)
+    for s in at_once.stages:
+        np.testing.assert_array_equal(s.best_knots, s.initial_knots)
+    assert at_once.env_steps == 0
     base = mc.run_baseline(easy, mc.CurriculumConfig(**config, stop_when_solved=True))
-    assert [s.generations for s in base.stages] == [2]
+    assert [s.generations for s in base.stages] == [0]
+    # A stage of no generations is a valid result, and the plot draws it (a marker at its start).
+    metrics = json.loads(report.write_metrics(tmp_path, easy.name, "cpu", at_once, base).read_text())
+    jsonschema.validate(metrics, report.METRICS_SCHEMA)
+    assert report.plot_curves(tmp_path / "curves.png", at_once, base).stat().st_size > 0
     # Off (the default), every stage runs its K generations.
     full = mc.run_curriculum(easy, mc.CurriculumConfig(**config))
     assert [s.generations for s in full.stages] == [6, 6, 6]
+    # A start that fails (and everything else succeeds): the stage ends at its first chunk
+    # boundary whose best is not its start.
+    monkeypatch.setattr(search_lib, "Search", _judged_by(lambda seen, start: not start))
+    quick = mc.run_curriculum(easy, mc.CurriculumConfig(**config, stop_when_solved=True))
+    assert [s.generations for s in quick.stages] == [2, 2, 2] and quick.solved
+    assert all(s.best_per_generation.shape == (2,) for s in quick.stages)
+    assert all(not np.array_equal(s.best_knots, s.initial_knots) for s in quick.stages)
+    assert quick.env_steps == 6 * 8 * easy.num_steps * easy.n_substeps
     # Without checkpoint_every the best is looked at every SOLVED_CHECK_EVERY generations, not
     # only at the end of the stage (which would make the option do nothing).
     assert SOLVED_CHECK_EVERY == 10
@@ -391,24 +431,16 @@ def test_initial_knots_start_stage_zero(tiny_task, tmp_path):
 def test_stop_when_solved_reports_the_evaluation_that_stopped(tiny_task, monkeypatch):
     # On a GPU, rollouts of a chaotic jump can differ from call to call: here every second look at
     # the same knots in the same environment says "failed". The stage must report the look that
-    # stopped it, not contradict it with another.
+    # stopped it, not contradict it with another. The start is looked at three times before the
+    # first generation (its utility, the search's objective, the success look), so it succeeds.
     easy = _always_succeeds(tiny_task)
-
-    class Flaky(search_lib.Search):
-        def __init__(self, *args, **kwargs):
-            super().__init__(*args, **kwargs)
-            seen, evaluate = {}, self.evaluate
-
-            def flaky(knots, env):
-                m = evaluate(knots, env)
-                key = (np.asarray(knots).tobytes(), float(env.box_height))
-                seen[key] = seen.get(key, 0) + 1
-                return m._replace(success=m.success & (seen[key] % 2 == 1))
-
-            self.evaluate = flaky
-
-    monkeypatch.setattr(search_lib, "Search", Flaky)
     config = mc.CurriculumConfig(**dict(TINY, generations=6, checkpoint_every=2), stop_when_solved=True)
+    monkeypatch.setattr(search_lib, "Search", _judged_by(lambda seen, start: seen % 2 == 1))
+    result = mc.run_curriculum(easy, config)
+    assert [s.generations for s in result.stages] == [0, 0, 0] and result.solved
+    # The same with looks at the start failing: each stage stops at a chunk boundary's first look
+    # at a new best, and reports it.
+    monkeypatch.setattr(search_lib, "Search", _judged_by(lambda seen, start: seen % 2 == 1 and not start))
     result = mc.run_curriculum(easy, config)
     assert [s.generations for s in result.stages] == [2, 2, 2] and result.solved
 
