@@ -331,6 +331,23 @@ def test_the_split_run_continued_from_its_0125m_jump_is_as_recorded(laikago):
     assert all(s["success"] and s["body_contact_time_s"] == 0.0 for s in record["stages"][:7])
 
 
+def test_the_gpu_baseline_at_population_4096_is_as_recorded(laikago):
+    # Direct CMA-ES on the 0.40 m box at population 4096 on one H100, stopped at generation 70
+    # (docs/RESULTS.md): its best, scored by MJX in float32 on the GPU, is a calm stance with the
+    # front legs on the box, so float64 C MuJoCo on this CPU gives the same utility and outcome.
+    _, fitness = _fast_preset_fitness(laikago)
+    name = "laikago_h100_mjx_4096_baseline_0.40m_partial"
+    results = Path(__file__).resolve().parents[1] / "benchmarks" / "results"
+    record = json.loads((results / f"{name}.json").read_text())
+    assert record["population"] == record["config"]["population"] == 4096
+    assert record["generations_run"] == len(record["best_per_generation"]) == 70
+    assert record["best_utility_so_far"] == pytest.approx(max(record["best_per_generation"]), abs=1e-4)
+    m = fitness.metrics(_result_knots(f"{name}_knots.npz", "baseline_best_knots")[None], 0.40)
+    assert float(m.utility[0]) == pytest.approx(record["best_utility_so_far"], rel=0.01)
+    assert not bool(m.success[0]) and not record["replay_c_mujoco"]["success"]
+    assert float(m.goal_distance[0]) > 1.0 and float(m.max_height[0]) < 0.6
+
+
 def test_height_sweep_drops_boxes_outside_the_task_and_may_have_no_band(native_fitness, short_laikago):
     native_fitness, _ = native_fitness
     home = np.zeros(native_fitness.knot_shape, np.float32)  # the home pose held: never a success
