@@ -306,7 +306,7 @@ def test_the_split_run_from_flat_ground_is_as_recorded(laikago):
 
 
 def test_the_split_run_continued_from_its_0125m_jump_is_as_recorded(laikago):
-    # The split run went on from its 0.125 m best (docs/RESULTS.md): every finished stage's best
+    # The split run went on from its 0.125 m best to 0.40 m (docs/RESULTS.md): every stage's best
     # gives, on its own box, the outcome that the run recorded (and a success its utility); the trunk
     # of a success never touches the box.
     _, fitness = _fast_preset_fitness(laikago)
@@ -329,6 +329,9 @@ def test_the_split_run_continued_from_its_0125m_jump_is_as_recorded(laikago):
         else:
             assert float(m.goal_distance[0]) > 0.25
     assert all(s["success"] and s["body_contact_time_s"] == 0.0 for s in record["stages"][:7])
+    # It finished: the 0.40 m box, the configured target, solved last.
+    assert record["done"] and record["solved"]
+    assert heights[-1] == 0.4 and record["stages"][-1]["success"] and record["stages"][-1]["planned"] == 10
 
 
 def test_the_gpu_baseline_at_population_4096_is_as_recorded(laikago):
