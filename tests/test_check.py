@@ -14,6 +14,8 @@ import mjx_curriculum as mc
 from mjx_curriculum import report
 from mjx_curriculum import tasks as tasks_lib
 
+RESULTS = Path(__file__).resolve().parents[1] / "benchmarks" / "results"
+
 
 @pytest.fixture(scope="module")
 def knots():
@@ -174,8 +176,7 @@ def test_a_found_vault_replays_exactly_over_the_whole_episode(laikago):
     # A 0.40 m jump found by the native backend (docs/RESULTS.md): over 4 s of contacts a box
     # 6e-9 m off (0.40 in float64 against float32) already ends elsewhere, so the replay must
     # see the environment exactly as the fitness did.
-    results = Path(__file__).resolve().parents[1] / "benchmarks" / "results"
-    path = results / "laikago_h100host_native_256_retime_maxcontact0.1_0.40m_knots.npz"
+    path = RESULTS / "laikago_h100host_native_256_retime_maxcontact0.1_0.40m_knots.npz"
     with np.load(path) as z:
         knots = z["curriculum_stage0_best_knots"][None].astype(np.float32)
     fitness = mc.make_fitness(laikago, 20, "native")
@@ -202,9 +203,12 @@ def test_replay_controls_rejects_bad_input(short_laikago, controls, env, match):
 
 
 def _result_knots(name, key):
-    results = Path(__file__).resolve().parents[1] / "benchmarks" / "results"
-    with np.load(results / name) as z:
+    with np.load(RESULTS / name) as z:
         return z[key].astype(np.float32)
+
+
+def _result_json(name):
+    return json.loads((RESULTS / name).read_text())
 
 
 def test_height_sweep_finds_how_far_a_jump_reaches_in_box_height(laikago, count_compiles):
@@ -311,8 +315,7 @@ def test_the_split_run_continued_from_its_0125m_jump_is_as_recorded(laikago):
     # of a success never touches the box.
     _, fitness = _fast_preset_fitness(laikago)
     name = "laikago_cpu_native_fast_preset_split_seed1_cont"
-    results = Path(__file__).resolve().parents[1] / "benchmarks" / "results"
-    record = json.loads((results / f"{name}_metrics.json").read_text())
+    record = _result_json(f"{name}_metrics.json")
     np.testing.assert_array_equal(
         np.asarray(record["config"]["initial_knots"], np.float32),
         _result_knots("laikago_cpu_native_fast_preset_split_seed1_knots.npz", "curriculum_stage6_best_knots"),
@@ -340,8 +343,7 @@ def test_the_gpu_baseline_at_population_4096_is_as_recorded(laikago):
     # front legs on the box, so float64 C MuJoCo on this CPU gives the same utility and outcome.
     _, fitness = _fast_preset_fitness(laikago)
     name = "laikago_h100_mjx_4096_baseline_0.40m_partial"
-    results = Path(__file__).resolve().parents[1] / "benchmarks" / "results"
-    record = json.loads((results / f"{name}.json").read_text())
+    record = _result_json(f"{name}.json")
     assert record["population"] == record["config"]["population"] == 4096
     assert record["generations_run"] == len(record["best_per_generation"]) == 70
     assert record["best_utility_so_far"] == pytest.approx(max(record["best_per_generation"]), abs=1e-4)
