@@ -265,9 +265,10 @@ def plot_curves(
     import matplotlib.pyplot as plt
 
     fig, ax = plt.subplots(figsize=(8, 4.5))
+    at_start = False  # a stage solved by its start (no generation) was drawn
     if curriculum is not None:
         start, last_label = 0, None
-        refined = at_start = False
+        refined = False
         total = max(1, sum(len(st.best_per_generation) for st in curriculum.stages))
         if baseline is not None:
             total = max(total, len(baseline.stages[0].best_per_generation))
@@ -308,8 +309,6 @@ def plot_curves(
             ax.plot([], [], "-", color="tab:red", label="curriculum (stage failed)")
         if refined:
             ax.plot([], [], "^", color="0.3", ls="none", label="after gradient refinement")
-        if at_start:
-            ax.plot([], [], "o", color="0.3", ls="none", ms=4, label="solved by its start (no generation)")
     if baseline is not None:
         s = baseline.stages[0]
         ax.plot(
@@ -322,9 +321,12 @@ def plot_curves(
         )
         if not len(s.best_per_generation):
             ax.plot(0.5, s.initial_utility, "o", color="k", ms=4)
+            at_start = True
         r = s.refinement
         if r is not None and r["accepted"] and _is_number(r["utility_after"]):
             ax.plot(len(s.best_per_generation), r["utility_after"], "^", color="k", ms=6)
+    if at_start:
+        ax.plot([], [], "o", color="0.3", ls="none", ms=4, label="solved by its start (no generation)")
     runs = [r for r in (curriculum, baseline) if r is not None]
     gaps = any(np.any(np.isnan(_plottable(st.best_per_generation))) for r in runs for st in r.stages)
     xlabel = "generation" + ("; above: each stage's box height, m" if curriculum is not None else "")
