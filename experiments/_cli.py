@@ -509,9 +509,30 @@ def _media(out: Path, name: str, result, fitness, task, mc) -> list[str]:
     return [*files, f"{tag}.gif", f"{tag}_filmstrip.png"]
 
 
+def _native_jax_on_cpu(args) -> bool:
+    """Keep a native run's JAX (CMA-ES, a few small matrices a generation) off any accelerator.
+
+    The physics of a native run is MuJoCo's C rollout; on a GPU host its JAX would otherwise reserve
+    most of the card's memory and fail beside another process that uses it. Only before JAX starts
+    (this process's first import) and only where the user has not chosen ``JAX_PLATFORMS``. Returns
+    whether it pinned JAX to the CPU.
+    """
+    backend = args.backend
+    if args.resume and args.out is not None:
+        try:
+            backend = json.loads((args.out / "config.json").read_text())["config"]["backend"]
+        except (OSError, ValueError, KeyError, TypeError):
+            return False  # _prepare_out reports a missing or broken folder
+    if backend != "native" or "JAX_PLATFORMS" in os.environ or "jax" in sys.modules:
+        return False
+    os.environ["JAX_PLATFORMS"] = "cpu"
+    return True
+
+
 def main(task_name: str, description: str, argv=None) -> int:
     parser = build_parser(task_name, description)
     args = parser.parse_args(argv)
+    _native_jax_on_cpu(args)
     import jax
 
     import mjx_curriculum as mc

@@ -255,10 +255,21 @@ def _plottable(values: np.ndarray) -> np.ndarray:
     return np.where(values <= DIVERGED_UTILITY / 2, np.nan, values)
 
 
+def _best_so_far(initial: float, per_generation: np.ndarray) -> np.ndarray:
+    # What the stage keeps after each generation: its start or any generation's best. A restart
+    # from the stage's start draws a dip in the per-generation best, not in this.
+    values = _plottable(np.concatenate([[initial], np.asarray(per_generation, np.float64)]))
+    return np.fmax.accumulate(values)[1:]
+
+
 def plot_curves(
     path: Path, curriculum: CurriculumResult | None, baseline: CurriculumResult | None, title: str = ""
 ) -> Path:
-    """The paper's Fig. 3: best utility per generation over all stages; the baseline dashed."""
+    """The paper's Fig. 3: best utility per generation over all stages; the baseline dashed.
+
+    Each run draws two lines: each generation's best member (thin), and the best found so far in
+    its stage, counting the stage's start (thick): restarts make the first dip, not the second.
+    """
     import matplotlib
 
     matplotlib.use("Agg")
@@ -275,8 +286,8 @@ def plot_curves(
         for s in curriculum.stages:
             gens = np.arange(start, start + len(s.best_per_generation)) + 1
             color = "tab:blue" if s.success else "tab:red"
-            best = _plottable(s.best_per_generation)
-            ax.plot(gens, best, "-", color=color, lw=1.5)
+            ax.plot(gens, _plottable(s.best_per_generation), "-", color=color, lw=0.7, alpha=0.45)
+            ax.plot(gens, _best_so_far(s.initial_utility, s.best_per_generation), "-", color=color, lw=1.8)
             if not len(gens):  # --stop-when-solved and a start that already succeeded: no generation
                 ax.plot(start + 0.5, s.initial_utility, "o", color=color, ms=4)
                 at_start = True
@@ -311,12 +322,14 @@ def plot_curves(
             ax.plot([], [], "^", color="0.3", ls="none", label="after gradient refinement")
     if baseline is not None:
         s = baseline.stages[0]
+        gens = np.arange(1, len(s.best_per_generation) + 1)
+        ax.plot(gens, _plottable(s.best_per_generation), "--", color="k", lw=0.7, alpha=0.45)
         ax.plot(
-            np.arange(1, len(s.best_per_generation) + 1),
-            _plottable(s.best_per_generation),
+            gens,
+            _best_so_far(s.initial_utility, s.best_per_generation),
             "--",
             color="k",
-            lw=1.2,
+            lw=1.5,
             label=f"baseline ({_height_label(s.env['box_height'])} m box{', solved' if s.success else ''})",
         )
         if not len(s.best_per_generation):
@@ -327,6 +340,7 @@ def plot_curves(
             ax.plot(len(s.best_per_generation), r["utility_after"], "^", color="k", ms=6)
     if at_start:
         ax.plot([], [], "o", color="0.3", ls="none", ms=4, label="solved by its start (no generation)")
+    ax.plot([], [], "-", color="0.3", lw=0.7, alpha=0.45, label="thin: each generation's best member")
     runs = [r for r in (curriculum, baseline) if r is not None]
     gaps = any(np.any(np.isnan(_plottable(st.best_per_generation))) for r in runs for st in r.stages)
     xlabel = "generation" + ("; above: each stage's box height, m" if curriculum is not None else "")

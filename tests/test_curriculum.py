@@ -55,6 +55,17 @@ def test_runs_all_stages_and_reports(tiny_result):
     json.dumps(r.summary())  # serialisable
 
 
+def test_curves_best_so_far_counts_the_start_and_skips_diverged_generations(tiny_result):
+    d = mc.fitness.DIVERGED_UTILITY
+    got = report._best_so_far(-5.0, np.asarray([-6.0, -4.0, d, -4.5, -3.0]))
+    np.testing.assert_array_equal(got, [-5.0, -4.0, -4.0, -4.0, -3.0])
+    # A stage's last best-so-far is what the run reports as its best (within float32 rounding).
+    for s in tiny_result.stages:
+        line = report._best_so_far(s.initial_utility, s.best_per_generation)
+        assert line[-1] == pytest.approx(s.best_utility, abs=1e-3)
+        assert np.all(np.diff(line) >= 0)
+
+
 def test_warm_start_passes_previous_best(tiny_result):
     stages = tiny_result.stages
     np.testing.assert_array_equal(stages[0].initial_knots, np.zeros((20, 6)))

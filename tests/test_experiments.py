@@ -2,6 +2,7 @@ import dataclasses
 import json
 import os
 import signal
+import sys
 
 import jsonschema
 import numpy as np
@@ -448,3 +449,30 @@ def test_plot_labels_keep_the_millimetres_of_a_box_height():
         "0.30",
         "0.40",
     ]
+
+
+def test_a_native_run_keeps_jax_on_the_cpu(run_folder, tmp_path, monkeypatch):
+    parser = _cli.build_parser("laikago_jump", "test")
+    # Restored after the test whatever the function sets: setenv records the original state.
+    monkeypatch.setenv("JAX_PLATFORMS", "unset-by-test")
+    monkeypatch.delenv("JAX_PLATFORMS")
+    # JAX already started in this process: nothing to pin (the variable would change nothing).
+    assert not _cli._native_jax_on_cpu(parser.parse_args(["--backend", "native"]))
+    assert "JAX_PLATFORMS" not in os.environ
+    monkeypatch.delitem(sys.modules, "jax")  # as in a fresh process
+    assert not _cli._native_jax_on_cpu(parser.parse_args(["--backend", "mjx"]))
+    assert not _cli._native_jax_on_cpu(parser.parse_args(["--backend", "auto"]))
+    assert "JAX_PLATFORMS" not in os.environ
+    # A resumed run follows its folder's backend, not the flag's default (run_folder is native).
+    assert json.loads((run_folder / "config.json").read_text())["config"]["backend"] == "native"
+    assert _cli._native_jax_on_cpu(parser.parse_args(["--out", str(run_folder), "--resume"]))
+    assert os.environ["JAX_PLATFORMS"] == "cpu"
+    # The user's own choice stands.
+    monkeypatch.setenv("JAX_PLATFORMS", "cuda")
+    assert not _cli._native_jax_on_cpu(parser.parse_args(["--backend", "native"]))
+    assert os.environ["JAX_PLATFORMS"] == "cuda"
+    monkeypatch.delenv("JAX_PLATFORMS")
+    assert _cli._native_jax_on_cpu(parser.parse_args(["--backend", "native"]))
+    # A folder with no config: left to the folder check, which fails with its own message.
+    monkeypatch.delenv("JAX_PLATFORMS")
+    assert not _cli._native_jax_on_cpu(parser.parse_args(["--out", str(tmp_path), "--resume"]))
