@@ -383,3 +383,22 @@ def test_height_sweep_rejects_bad_input(native_fitness, knots, height, offsets, 
     native_fitness, _ = native_fitness
     with pytest.raises(ValueError, match=match):
         mc.height_sweep(native_fitness, knots, height, offsets)
+
+
+def test_the_cheetah_curricula_at_population_512_are_as_recorded(cheetah):
+    # Three seeds of the cheetah's fast options at population 512 (docs/RESULTS.md), each solving
+    # every stage to 0.60 m: each run's 0.60 m best, scored again here, succeeds with its recorded
+    # utility, and the success table counts 3 of 3.
+    record = _result_json("time_to_solve_cheetah_cpu_native_fast_512x150_3seeds.json")
+    assert sorted(r["seed"] for r in record["rows"]) == [0, 1, 2]
+    assert record["success"] == [
+        {**record["success"][0], "run": "curriculum", "population": 512, "seeds": 3, "solved": 3}
+    ]
+    options = mc.CurriculumConfig.from_dict(record["rows"][0]["config"]).fitness_options
+    fitness = mc.make_fitness(cheetah, 20, "native", options=options)
+    for row in record["rows"]:
+        assert row["population"] == 512 and row["solved"] and row["completed_stages"] == 13
+        assert [s["env"]["box_height"] for s in row["stages"]][-1] == pytest.approx(0.6)
+        m = fitness.metrics(np.asarray(row["best_knots"], np.float32)[None], 0.6)
+        assert bool(m.success[0]), row["seed"]
+        assert float(m.utility[0]) == pytest.approx(row["final_utility"], rel=0.01)
