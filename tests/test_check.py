@@ -337,6 +337,34 @@ def test_the_split_run_continued_from_its_0125m_jump_is_as_recorded(laikago):
     assert heights[-1] == 0.4 and record["stages"][-1]["success"] and record["stages"][-1]["planned"] == 10
 
 
+def test_the_seed2_run_from_flat_ground_is_as_recorded(laikago):
+    # The fast preset from flat ground, seed 2, one run still going (docs/RESULTS.md): its finished
+    # stages, three failed steps split on the way, each best giving on its own box the recorded outcome.
+    _, fitness = _fast_preset_fitness(laikago)
+    name = "laikago_cpu_native_fast_preset_from_flat_seed2_partial"
+    record = _result_json(f"{name}_metrics.json")
+    assert record["config"]["preset"] == "fast" and record["config"]["config"]["seed"] == 2
+    assert record["config"]["initial_knots"] is None  # from the home pose, not from another run
+    stages = record["stages"]
+    heights = [s["env"]["box_height"] for s in stages]
+    assert heights[:13] == [0.0, 0.05, 0.1, 0.15, 0.125, 0.15, 0.2, 0.25, 0.225, 0.25, 0.275, 0.3, 0.2875]
+    assert [s["planned"] for s in stages[:13]] == [0, 1, 2, 3, None, 3, 4, 5, None, 5, 6, 7, None]
+    assert record["splits_used"] == 3 and record["running_stage"] == len(stages)
+    for stage in stages:
+        knots = _result_knots(f"{name}_knots.npz", f"curriculum_stage{stage['index']}_best_knots")
+        m = fitness.metrics(knots[None], stage["env"]["box_height"])
+        assert bool(m.success[0]) == stage["success"], stage["index"]
+        if stage["success"]:  # a failed best's end is chaotic across CPUs (above); a success settles
+            assert float(m.utility[0]) == pytest.approx(stage["best_utility"], rel=0.01)
+            assert float(m.body_contact_time[0]) == 0.0
+    # Each failed step was split, the inserted box solved: the 0.15 m best ends at the goal but too
+    # fast (0.56 m/s), the 0.25 m best astride the box's far edge, the 0.30 m best beyond the goal.
+    failed = [s for s in stages if not s["success"]]
+    assert [s["env"]["box_height"] for s in failed] == [0.15, 0.25, 0.3]
+    assert failed[0]["goal_distance"] < 0.25 and failed[0]["end_speed"] > 0.5
+    assert failed[1]["goal_distance"] > 0.4 and failed[2]["goal_distance"] > 0.25
+
+
 def test_the_gpu_baseline_at_population_4096_is_as_recorded(laikago):
     # Direct CMA-ES on the 0.40 m box at population 4096 on one H100, stopped at generation 70
     # (docs/RESULTS.md): its best, scored by MJX in float32 on the GPU, is a calm stance with the
