@@ -309,6 +309,19 @@ def test_the_split_run_from_flat_ground_is_as_recorded(laikago):
     assert float(metrics[6].max_height[0]) > 0.7
 
 
+def _assert_stages_as_recorded(fitness, name, stages):
+    """Each stage's best in ``{name}_knots.npz`` gives, on its own box, the recorded outcome."""
+    for stage in stages:
+        knots = _result_knots(f"{name}_knots.npz", f"curriculum_stage{stage['index']}_best_knots")
+        m = fitness.metrics(knots[None], stage["env"]["box_height"])
+        assert bool(m.success[0]) == stage["success"], stage["index"]
+        if stage["success"]:  # a failed best's end is chaotic across CPUs (above); a success settles
+            assert float(m.utility[0]) == pytest.approx(stage["best_utility"], rel=0.01)
+            assert float(m.body_contact_time[0]) == 0.0
+        else:  # and a failure stays one, outside the success radius or too fast at the end
+            assert float(m.goal_distance[0]) > 0.25 or float(m.end_speed[0]) > 0.5
+
+
 def test_the_split_run_continued_from_its_0125m_jump_is_as_recorded(laikago):
     # The split run went on from its 0.125 m best to 0.40 m (docs/RESULTS.md): every stage's best
     # gives, on its own box, the outcome that the run recorded (and a success its utility); the trunk
@@ -322,15 +335,7 @@ def test_the_split_run_continued_from_its_0125m_jump_is_as_recorded(laikago):
     )
     heights = [s["env"]["box_height"] for s in record["stages"]]
     assert heights[:7] == [0.125, 0.1375, 0.15, 0.2, 0.25, 0.275, 0.3]
-    for stage in record["stages"]:
-        knots = _result_knots(f"{name}_knots.npz", f"curriculum_stage{stage['index']}_best_knots")
-        m = fitness.metrics(knots[None], stage["env"]["box_height"])
-        assert bool(m.success[0]) == stage["success"], stage["index"]
-        if stage["success"]:  # a failed best's end is chaotic across CPUs (above); a success settles
-            assert float(m.utility[0]) == pytest.approx(stage["best_utility"], rel=0.01)
-            assert float(m.body_contact_time[0]) == 0.0
-        else:
-            assert float(m.goal_distance[0]) > 0.25
+    _assert_stages_as_recorded(fitness, name, record["stages"])
     assert all(s["success"] and s["body_contact_time_s"] == 0.0 for s in record["stages"][:7])
     # It finished: the 0.40 m box, the configured target, solved last.
     assert record["done"] and record["solved"]
@@ -350,13 +355,7 @@ def test_the_seed2_run_from_flat_ground_is_as_recorded(laikago):
     assert heights[:13] == [0.0, 0.05, 0.1, 0.15, 0.125, 0.15, 0.2, 0.25, 0.225, 0.25, 0.275, 0.3, 0.2875]
     assert [s["planned"] for s in stages[:13]] == [0, 1, 2, 3, None, 3, 4, 5, None, 5, 6, 7, None]
     assert record["splits_used"] == 3 and record["running_stage"] == len(stages)
-    for stage in stages:
-        knots = _result_knots(f"{name}_knots.npz", f"curriculum_stage{stage['index']}_best_knots")
-        m = fitness.metrics(knots[None], stage["env"]["box_height"])
-        assert bool(m.success[0]) == stage["success"], stage["index"]
-        if stage["success"]:  # a failed best's end is chaotic across CPUs (above); a success settles
-            assert float(m.utility[0]) == pytest.approx(stage["best_utility"], rel=0.01)
-            assert float(m.body_contact_time[0]) == 0.0
+    _assert_stages_as_recorded(fitness, name, stages)
     # Each failed step was split, the inserted box solved: the 0.15 m best ends at the goal but too
     # fast (0.56 m/s), the 0.25 m best astride the box's far edge, the 0.30 m best beyond the goal.
     failed = [s for s in stages if not s["success"]]
