@@ -310,7 +310,11 @@ def test_the_split_run_from_flat_ground_is_as_recorded(laikago):
 
 
 def _assert_stages_as_recorded(fitness, name, stages):
-    """Each stage's best in ``{name}_knots.npz`` gives, on its own box, the recorded outcome."""
+    """Each stage's best in ``{name}_knots.npz`` gives, on its own box, the recorded outcome.
+
+    Returns the failed stages' metrics by stage index, for the caller's own checks.
+    """
+    failed = {}
     for stage in stages:
         knots = _result_knots(f"{name}_knots.npz", f"curriculum_stage{stage['index']}_best_knots")
         m = fitness.metrics(knots[None], stage["env"]["box_height"])
@@ -318,8 +322,9 @@ def _assert_stages_as_recorded(fitness, name, stages):
         if stage["success"]:  # a failed best's end is chaotic across CPUs (above); a success settles
             assert float(m.utility[0]) == pytest.approx(stage["best_utility"], rel=0.01)
             assert float(m.body_contact_time[0]) == 0.0
-        else:  # and a failure stays one, outside the success radius or too fast at the end
-            assert float(m.goal_distance[0]) > 0.25 or float(m.end_speed[0]) > 0.5
+        else:
+            failed[stage["index"]] = m
+    return failed
 
 
 def test_the_split_run_continued_from_its_0125m_jump_is_as_recorded(laikago):
@@ -335,7 +340,8 @@ def test_the_split_run_continued_from_its_0125m_jump_is_as_recorded(laikago):
     )
     heights = [s["env"]["box_height"] for s in record["stages"]]
     assert heights[:7] == [0.125, 0.1375, 0.15, 0.2, 0.25, 0.275, 0.3]
-    _assert_stages_as_recorded(fitness, name, record["stages"])
+    failed = _assert_stages_as_recorded(fitness, name, record["stages"])
+    assert all(float(m.goal_distance[0]) > 0.25 for m in failed.values())
     assert all(s["success"] and s["body_contact_time_s"] == 0.0 for s in record["stages"][:7])
     # It finished: the 0.40 m box, the configured target, solved last.
     assert record["done"] and record["solved"]
