@@ -349,25 +349,50 @@ def test_the_split_run_continued_from_its_0125m_jump_is_as_recorded(laikago):
 
 
 def test_the_seed2_run_from_flat_ground_is_as_recorded(laikago):
-    # The fast preset from flat ground, seed 2, one run still going (docs/RESULTS.md): its finished
-    # stages, three failed steps split on the way, each best giving on its own box the recorded outcome.
+    # The fast preset from flat ground, seed 2, one run to its end (docs/RESULTS.md): every planned
+    # box to 0.275 m and an inserted 0.2875 m solved, three failed steps rescued by splits, then the
+    # 0.30 m box and three smaller steps below it failed until no split was left.
     _, fitness = _fast_preset_fitness(laikago)
-    name = "laikago_cpu_native_fast_preset_from_flat_seed2_partial"
+    name = "laikago_cpu_native_fast_preset_from_flat_seed2"
     record = _result_json(f"{name}_metrics.json")
     assert record["config"]["preset"] == "fast" and record["config"]["config"]["seed"] == 2
     assert record["config"]["initial_knots"] is None  # from the home pose, not from another run
     stages = record["stages"]
     heights = [s["env"]["box_height"] for s in stages]
     assert heights[:13] == [0.0, 0.05, 0.1, 0.15, 0.125, 0.15, 0.2, 0.25, 0.225, 0.25, 0.275, 0.3, 0.2875]
-    assert [s["planned"] for s in stages[:13]] == [0, 1, 2, 3, None, 3, 4, 5, None, 5, 6, 7, None]
-    assert record["splits_used"] == 3 and record["running_stage"] == len(stages)
-    _assert_stages_as_recorded(fitness, name, stages)
-    # Each failed step was split, the inserted box solved: the 0.15 m best ends at the goal but too
-    # fast (0.56 m/s), the 0.25 m best astride the box's far edge, the 0.30 m best beyond the goal.
-    failed = [s for s in stages if not s["success"]]
-    assert [s["env"]["box_height"] for s in failed] == [0.15, 0.25, 0.3]
-    assert failed[0]["goal_distance"] < 0.25 and failed[0]["end_speed"] > 0.5
-    assert failed[1]["goal_distance"] > 0.4 and failed[2]["goal_distance"] > 0.25
+    np.testing.assert_allclose(heights[13:], [0.3, 0.29375, 0.290625, 0.2890625])
+    assert [s["planned"] for s in stages] == [
+        0,
+        1,
+        2,
+        3,
+        None,
+        3,
+        4,
+        5,
+        None,
+        5,
+        6,
+        7,
+        None,
+        7,
+        None,
+        None,
+        None,
+    ]
+    assert record["splits_used"] == 6 and record["done"] and not record["solved"]
+    failed = _assert_stages_as_recorded(fitness, name, stages)
+    # Each of the first three failed steps was split, the inserted box solved: the 0.15 m best ends at
+    # the goal but too fast (0.56 m/s), the 0.25 m best astride the box's far edge, the 0.30 m best
+    # beyond the goal. From the 0.2875 m jump, every box from 0.289 to 0.30 m ends astride the edge.
+    failed_stages = [s for s in stages if not s["success"]]
+    assert [s["env"]["box_height"] for s in failed_stages[:3]] == [0.15, 0.25, 0.3]
+    assert failed_stages[0]["goal_distance"] < 0.25 and failed_stages[0]["end_speed"] > 0.5
+    assert failed_stages[1]["goal_distance"] > 0.4 and failed_stages[2]["goal_distance"] > 0.25
+    assert [s["index"] for s in failed_stages[3:]] == [13, 14, 15, 16]
+    assert all(s["goal_distance"] > 0.4 for s in failed_stages[3:])
+    assert all(float(failed[i].goal_distance[0]) > 0.25 for i in (13, 14, 15, 16))
+    assert stages[12]["success"] and all(s["success"] for s in stages if s["planned"] in (0, 1, 2, 4, 6))
 
 
 def test_the_gpu_baseline_at_population_4096_is_as_recorded(laikago):
