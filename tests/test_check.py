@@ -361,25 +361,8 @@ def test_the_seed2_run_from_flat_ground_is_as_recorded(laikago):
     heights = [s["env"]["box_height"] for s in stages]
     assert heights[:13] == [0.0, 0.05, 0.1, 0.15, 0.125, 0.15, 0.2, 0.25, 0.225, 0.25, 0.275, 0.3, 0.2875]
     np.testing.assert_allclose(heights[13:], [0.3, 0.29375, 0.290625, 0.2890625])
-    assert [s["planned"] for s in stages] == [
-        0,
-        1,
-        2,
-        3,
-        None,
-        3,
-        4,
-        5,
-        None,
-        5,
-        6,
-        7,
-        None,
-        7,
-        None,
-        None,
-        None,
-    ]
+    planned = [0, 1, 2, 3, None, 3, 4, 5, None, 5, 6, 7, None, 7, None, None, None]  # None: inserted
+    assert [s["planned"] for s in stages] == planned
     assert record["splits_used"] == 6 and record["done"] and not record["solved"]
     failed = _assert_stages_as_recorded(fitness, name, stages)
     # Each of the first three failed steps was split, the inserted box solved: the 0.15 m best ends at
