@@ -211,6 +211,12 @@ def build_parser(task_name: str, description: str) -> argparse.ArgumentParser:
         "is off, except the Laikago's fast preset: 6)",
     )
     p.add_argument(
+        "--split-min-step",
+        type=float,
+        help="with --split-failed, split a failed step only while the inserted box would be at least "
+        "this many metres above the last solved one (0, the default: down to a millimetre)",
+    )
+    p.add_argument(
         "--refine-steps",
         type=int,
         help="after each stage's CMA-ES, refine its best by this many gradient steps through MJX "

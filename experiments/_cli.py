@@ -117,6 +117,9 @@ def resolve_config(args, task, mc):
         "split_failed": args.split_failed
         if args.split_failed is not None
         else task_opts.get("split_failed", 0),
+        "split_min_step": args.split_min_step
+        if args.split_min_step is not None
+        else task_opts.get("split_min_step", 0.0),
         "fitness_options": _fitness_options(args, mc, preset.get("fitness", {}).get(task.name, {})),
     }
     if fields["fitness_options"].mjx_impl == "warp" and resolved_backend == "mjx":
@@ -353,6 +356,11 @@ def main(task_name: str, description: str, argv=None) -> int:
         f"{config.restart_from}; retime up to {config.retime} knot intervals"
         + (" (a failed best too)" if config.retime_failed and config.retime else "")
         + (f"; split a failed step up to {config.split_failed} times" if config.split_failed else "")
+        + (
+            f", into steps of at least {config.split_min_step}"
+            if config.split_failed and config.split_min_step
+            else ""
+        )
     )
     if config.refine is not None:
         rc = config.refine

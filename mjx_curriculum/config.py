@@ -143,6 +143,12 @@ class CurriculumConfig:
         split the same way). Each inserted stage and each retry gets K
         generations, so the baseline's budget grows to ``(M + split_failed) x K``
         generations: never less than the curriculum may spend.
+      split_min_step: the smallest step a split may insert, in the units of
+        the environment's fields (metres for the box height): a failed step
+        is split only while the inserted stage would lie at least this far
+        from the last solved one in some field (half the gap). 0 (default)
+        splits down to a millimetre; a floor keeps a run from spending its
+        splits on steps too small to change the start.
       refine: a :class:`~mjx_curriculum.refine.RefineConfig` to refine each
         stage's best by gradient ascent after CMA-ES; default none (off).
       check: a :class:`~mjx_curriculum.check.CheckConfig`: each stage's best
@@ -175,6 +181,7 @@ class CurriculumConfig:
     retime: int = 0
     retime_failed: bool = False
     split_failed: int = 0
+    split_min_step: float = 0.0
     refine: refine_lib.RefineConfig | None = None
     check: check_lib.CheckConfig | None = None
     fitness_options: fitness_lib.FitnessOptions = dataclasses.field(
@@ -243,6 +250,12 @@ class CurriculumConfig:
             or self.split_failed < 0
         ):
             raise ValueError(f"split_failed must be an integer >= 0, got {self.split_failed!r}")
+        if (
+            isinstance(self.split_min_step, bool)
+            or not isinstance(self.split_min_step, (int, float))
+            or not (math.isfinite(self.split_min_step) and self.split_min_step >= 0)
+        ):
+            raise ValueError(f"split_min_step must be finite and >= 0, got {self.split_min_step!r}")
         if self.retime > self.num_points - 2:
             raise ValueError(
                 f"retime must be at most num_points - 2 = {self.num_points - 2} (the first and last "

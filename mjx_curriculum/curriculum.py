@@ -106,6 +106,7 @@ def _run(
             and not (k == "restart_tol" and v == 0)
             and not (k == "retime_failed" and not v)
             and not (k == "split_failed" and v == 0)
+            and not (k == "split_min_step" and v == 0)
         }
         searched["fitness_options"] = {
             k: v
@@ -347,7 +348,7 @@ def _run(
                 progress_state["stages"].append(result.to_json())
                 split = None
                 if not result.success and progress_state["splits"] < config.split_failed:
-                    split = _split(stage_results, schedule[stage])
+                    split = _split(stage_results, schedule[stage], config.split_min_step)
                 if split is not None:
                     # The midpoint, from the last solved stage's best, then the failed one again.
                     last_solved, midpoint = split
@@ -414,9 +415,12 @@ def _env_dict(env: EnvParams) -> dict[str, float]:
     return {k: float(getattr(env, k)) for k in ENV_FIELDS}
 
 
-def _split(stages: list[StageResult], failed: dict) -> tuple[StageResult, dict[str, float]] | None:
+def _split(
+    stages: list[StageResult], failed: dict, min_step: float = 0.0
+) -> tuple[StageResult, dict[str, float]] | None:
     """Where a split of the failed ``failed`` schedule entry goes: the last solved stage and the
-    environment halfway from it to the failed one; None without a solved stage or room between them."""
+    environment halfway from it to the failed one; None without a solved stage or room between them
+    (a gap below a millimetre in every field, or a half-step below ``min_step`` in every field)."""
     solved = next((s for s in reversed(stages) if s.success), None)
     if solved is None:
         return None
@@ -424,6 +428,8 @@ def _split(stages: list[StageResult], failed: dict) -> tuple[StageResult, dict[s
     midpoint = {k: 0.5 * (a[k] + b[k]) for k in b}
     # Below a millimetre (or a part in 10^3 of a scale) the midpoint is the same task again.
     if all(abs(b[k] - a[k]) < 1e-3 for k in b):
+        return None
+    if all(0.5 * abs(b[k] - a[k]) < min_step - 1e-9 for k in b):  # 1e-9: 0.3 - 0.275 is not 0.025
         return None
     return solved, midpoint
 

@@ -178,6 +178,9 @@ def test_strategies_by_name(tiny_task, strategy):
         ({"split_failed": -1}, "split_failed"),
         ({"split_failed": True}, "split_failed"),
         ({"split_failed": 1.5}, "split_failed"),
+        ({"split_min_step": -0.01}, "split_min_step"),
+        ({"split_min_step": float("inf")}, "split_min_step"),
+        ({"split_min_step": True}, "split_min_step"),
     ],
 )
 def test_config_validation(kwargs, match):
@@ -608,7 +611,7 @@ def test_fingerprint_leaves_out_options_at_their_old_defaults(tmp_path, tiny_tas
     config = mc.CurriculumConfig(**dict(TINY, heights=(0.0,), generations=1))
     mc.run_curriculum(tiny_task, config, checkpoint_dir=tmp_path / "a")
     assert not {"mjx_impl", "speed_penalty", "contact_penalty"} & set(seen[-1]["fitness_options"])
-    assert "retime" not in seen[-1] and "split_failed" not in seen[-1]
+    assert not {"retime", "split_failed", "split_min_step"} & set(seen[-1])
     warp = dataclasses.replace(config, fitness_options=mc.FitnessOptions(mjx_impl="warp"))
     mc.run_curriculum(tiny_task, warp, checkpoint_dir=tmp_path / "b")
     assert seen[-1]["fitness_options"]["mjx_impl"] == "warp"
@@ -694,6 +697,25 @@ def test_split_failed_stops_when_its_splits_are_spent(step_limited):
         easy, mc.CurriculumConfig(**dict(TINY, heights=(0.05, 0.1), generations=2), split_failed=2)
     )
     assert len(first.stages) == 1 and first.failed_stage == 0
+
+
+def test_split_min_step_is_the_smallest_step_a_split_inserts(step_limited):
+    easy, reset = step_limited
+    # Half of the 0.05 m step is 0.025 m: a floor of 0.025 m still splits it (0.025 m inserted)...
+    at = mc.run_curriculum(
+        easy, mc.CurriculumConfig(**dict(TINY, generations=2), split_failed=3, split_min_step=0.025)
+    )
+    assert [s.env["box_height"] for s in at.stages] == pytest.approx(
+        [0.0, 0.05, 0.025, 0.05, 0.1, 0.075, 0.1]
+    )
+    assert at.solved
+    # ...one of 0.026 m does not, and the run ends at the failed step with its splits unspent.
+    reset()
+    above = mc.run_curriculum(
+        easy, mc.CurriculumConfig(**dict(TINY, generations=2), split_failed=3, split_min_step=0.026)
+    )
+    assert [s.env["box_height"] for s in above.stages] == pytest.approx([0.0, 0.05])
+    assert not above.solved and above.failed_stage == 1
 
 
 def test_split_failed_gives_the_baseline_the_larger_budget(step_limited):

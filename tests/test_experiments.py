@@ -121,6 +121,7 @@ def test_cheetah_command_runs(tmp_path):
         (["--retime", "-1"], "retime"),
         (["--retime", "19"], "retime must be at most"),
         (["--split-failed", "-1"], "split_failed"),
+        (["--split-min-step", "-0.01"], "split_min_step"),
         (["--speed-penalty", "-2"], "speed_penalty"),
         (["--mjx-impl", "cuda"], "invalid choice"),
     ],
@@ -234,6 +235,8 @@ def test_fast_preset_laikago_stage_starts_restarts_and_contact_limit():
     assert (plain.fitness_options.speed_penalty, plain.fitness_options.contact_penalty) == (0.0, 0.0)
     assert plain.split_failed == 0
     assert _cli.resolve_config(parse(["--split-failed", "3"]), laikago, mc).split_failed == 3
+    assert plain.split_min_step == 0.0
+    assert _cli.resolve_config(parse(["--split-min-step", "0.0125"]), laikago, mc).split_min_step == 0.0125
     # 0 switches the preset's stage-start retiming and restarts off.
     off = _cli.resolve_config(parse(["--retime", "0", "--restart-patience", "0"]), laikago, mc)
     assert (off.retime, off.restart_patience) == (0, None)
