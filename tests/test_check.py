@@ -394,6 +394,30 @@ def test_the_gpu_baseline_at_population_4096_is_as_recorded(laikago):
     assert float(m.goal_distance[0]) > 1.0 and float(m.max_height[0]) < 0.6
 
 
+def test_direct_search_at_population_256_on_the_010m_box_is_as_recorded(laikago):
+    # Direct CMA-ES at population 256 on the 0.10 m box, the fast preset's budget for a curriculum
+    # to 0.10 m (docs/RESULTS.md): solved at generation 1130 of 2700, in its ninth attempt (eight
+    # restarts from the home pose); its best, re-scored on its box, is the recorded success.
+    _, fitness = _fast_preset_fitness(laikago)
+    name = "laikago_cpu_native_fast_preset_direct256_0.10m"
+    record = _result_json(f"{name}_metrics.json")
+    assert record["curriculum"] is None
+    base = record["baseline"]
+    assert (base["population"], base["solved"], base["failed_stage"]) == (256, True, None)
+    (stage,) = base["stages"]
+    assert stage["env"]["box_height"] == 0.1 and stage["restarts"] == 8
+    assert stage["generations"] == 1130 and stage["check"]["replay"]["success"]
+    assert base["env_steps"] == 1130 * 256 * 2000
+    with np.load(RESULTS / f"{name}_knots.npz") as z:
+        best = z["baseline_stage0_best_knots"].astype(np.float32)
+        assert z["baseline_stage0_best_per_generation"].shape == (1130,)
+        assert float(z["baseline_stage0_best_per_generation"].max()) == pytest.approx(stage["best_utility"])
+    m = fitness.metrics(best[None], 0.1)
+    assert bool(m.success[0]) and float(m.body_contact_time[0]) == 0.0
+    assert float(m.utility[0]) == pytest.approx(stage["best_utility"], rel=0.01)
+    assert float(m.max_height[0]) > 0.53  # the torso leaps 5 cm and more above its standing 0.48 m
+
+
 def test_height_sweep_drops_boxes_outside_the_task_and_may_have_no_band(native_fitness, short_laikago):
     native_fitness, _ = native_fitness
     home = np.zeros(native_fitness.knot_shape, np.float32)  # the home pose held: never a success
