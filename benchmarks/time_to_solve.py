@@ -154,7 +154,13 @@ def main(argv=None) -> int:
         "mujoco": mujoco.__version__,
     }
     options = {"preset": args.preset, "flags": flags, "backend": args.backend}
-    stopper, restore = _terminal.install_stopper(mc.request_stop)
+    kept = (
+        f"checkpoints in {args.checkpoints}"
+        if args.checkpoints
+        else "no --checkpoints: the run in flight is lost"
+    )
+    farewell = f"Rows so far in {args.out}, {kept}; the same command resumes."
+    stopper, restore = _terminal.install_stopper(mc.request_stop, farewell)
     # Diverging members make C MuJoCo warn from every rollout thread: to a file beside --out.
     args.out.parent.mkdir(parents=True, exist_ok=True)
     mujoco_log = args.out.with_suffix(".mujoco.log")
@@ -224,11 +230,6 @@ def main(argv=None) -> int:
                         }
                         args.out.write_text(json.dumps(doc, indent=1))
         except KeyboardInterrupt:
-            kept = (
-                f"checkpoints in {args.checkpoints}"
-                if args.checkpoints
-                else "no --checkpoints: the run in flight is lost"
-            )
             print(
                 f"\ninterrupted; rows so far in {args.out}, {kept}; the same command resumes", file=sys.stderr
             )

@@ -385,7 +385,8 @@ def main(task_name: str, description: str, argv=None) -> int:
     print(f"output {out}")
     bar = ProgressBar(population * fo.episodes * task.num_steps * task.n_substeps)
     curriculum = baseline = None
-    stopper, restore = install_stopper(mc.request_stop)
+    resume = f"Resume with:\n  python -m experiments.{task_name} --out {out} --resume"
+    stopper, restore = install_stopper(mc.request_stop, farewell=resume)
     mujoco_log = out / "mujoco.log"
     with mujoco_log_to(mujoco_log):
         try:
@@ -408,10 +409,7 @@ def main(task_name: str, description: str, argv=None) -> int:
         except KeyboardInterrupt:
             bar.close()
             report_mujoco_log(mujoco_log)
-            print(
-                f"\ninterrupted; checkpoints kept. Resume with:\n  python -m experiments.{task_name} --out {out} --resume",
-                file=sys.stderr,
-            )
+            print(f"\ninterrupted; checkpoints kept. {resume}", file=sys.stderr)
             return 130
         finally:
             restore()

@@ -2,8 +2,8 @@
 
 A progress bar (tqdm on a terminal, plain lines otherwise), the two-step stop:
 the first SIGINT or SIGTERM asks the search to stop at its next checkpoint, a
-second stops at once, and MuJoCo's log sent to the run folder instead of the
-terminal.
+second stops at once (both answered at once, even while XLA runs a chunk), and
+MuJoCo's log sent to the run folder instead of the terminal.
 """
 
 from __future__ import annotations
@@ -11,6 +11,7 @@ from __future__ import annotations
 import contextlib
 import os
 import signal
+import socket
 import sys
 import threading
 import time
@@ -78,35 +79,89 @@ class Stopper:
 
     The first asks the search to stop at its next checkpoint (``request_stop``), so the
     chunk that is running is finished and saved and no exception breaks off XLA; a
-    second stops at once, as Python's default Ctrl-C does.
+    second stops at once (``stop_now``), keeping the last checkpoint.
+
+    Args:
+      request_stop: called with no argument on the first signal.
+      stop_now: called on the second; it should not return (:func:`install_stopper`'s
+        ends the process). Default: raise ``KeyboardInterrupt``, as Python's Ctrl-C does.
     """
 
-    def __init__(self, request_stop):
+    def __init__(self, request_stop, stop_now=None):
         self.request_stop = request_stop
+        self.stop_now = stop_now
         self.count = 0
 
-    def __call__(self, signum, frame):
+    def __call__(self, signum, frame=None):
         self.count += 1
         if self.count > 1:
-            raise KeyboardInterrupt
+            if self.stop_now is None:
+                raise KeyboardInterrupt
+            self.stop_now()
+            return
         self.request_stop()
         # os.write, not print: the handler may interrupt a print to the same stream.
         os.write(2, b"\nstopping at the next checkpoint (Ctrl-C again to stop now)\n")
 
 
-def install_stopper(request_stop):
-    """Route SIGINT and SIGTERM to a :class:`Stopper`; returns it and the undo."""
-    stopper = Stopper(request_stop)
+def _exit_now(farewell: str):
+    def stop_now():
+        os.write(
+            2, f"\nstopped now: the generations since the last checkpoint are lost. {farewell}\n".encode()
+        )
+        os._exit(130)  # the main thread may be inside XLA for minutes; no exception reaches it there
+
+    return stop_now
+
+
+def install_stopper(request_stop, farewell: str = "", stop_now=None):
+    """Route SIGINT and SIGTERM to a :class:`Stopper`; returns it and the undo.
+
+    Python runs signal handlers in the main thread only once it is back in Python code,
+    and during a search chunk it waits inside XLA (a chunk of many generations can take
+    minutes). So the handlers here do nothing: the signal's number goes through
+    ``signal.set_wakeup_fd`` to a watcher thread, which answers at once: the first signal
+    asks to stop at the next checkpoint (and says so), the second prints ``farewell``
+    and ends the process with code 130. Checkpoints are renamed into place when complete,
+    so an exit at any moment keeps the last one.
+
+    Args:
+      request_stop: :func:`mjx_curriculum.request_stop`.
+      farewell: the line printed on a stop at once, e.g. the command that resumes.
+      stop_now: what the second signal does instead (called from the watcher thread).
+    """
     if threading.current_thread() is not threading.main_thread():
-        return stopper, lambda: None  # signal handlers can only be set from the main thread
-    previous = {sig: signal.signal(sig, stopper) for sig in (signal.SIGINT, signal.SIGTERM)}
+        # Signal handlers can only be set from the main thread.
+        return Stopper(request_stop), lambda: None
+    stopper = Stopper(request_stop, stop_now or _exit_now(farewell))
+    reader, writer = socket.socketpair()
+    writer.setblocking(False)
+    previous = {sig: signal.signal(sig, _ignore) for sig in (signal.SIGINT, signal.SIGTERM)}
+    previous_fd = signal.set_wakeup_fd(writer.fileno(), warn_on_full_buffer=False)
+
+    def watch():
+        while data := reader.recv(64):  # empty once the undo closes the writer
+            for signum in data:
+                if signum in previous:
+                    stopper(signum)
+
+    watcher = threading.Thread(target=watch, name="stopper", daemon=True)
+    watcher.start()
 
     def restore():
         for sig, handler in previous.items():
             signal.signal(sig, handler)
+        signal.set_wakeup_fd(previous_fd)
+        writer.close()
+        watcher.join(timeout=5)
+        reader.close()
         request_stop(False)  # a request that came after the last run's last check
 
     return stopper, restore
+
+
+def _ignore(signum, frame):
+    """The Python-level handler: the watcher thread of :func:`install_stopper` acts instead."""
 
 
 @contextlib.contextmanager

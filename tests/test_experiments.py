@@ -365,17 +365,54 @@ def test_init_from_run_folder_and_npz(run_folder, tmp_path, capsys):
 
 
 def test_first_signal_asks_to_stop_and_a_second_stops_at_once():
-    asked = []
+    asked, stopped = [], []
     stopper = _terminal.Stopper(lambda: asked.append(True))
     stopper(signal.SIGINT, None)  # no exception: the search stops at its next checkpoint
     assert asked == [True]
     with pytest.raises(KeyboardInterrupt):
         stopper(signal.SIGINT, None)
     assert asked == [True]
+    stopper = _terminal.Stopper(lambda: asked.append(True), stop_now=lambda: stopped.append(True))
+    stopper(signal.SIGTERM)
+    stopper(signal.SIGINT)
+    assert asked == [True, True] and stopped == [True]
 
 
-@pytest.mark.parametrize("sig", ["SIGTERM", "SIGINT"])
-def test_signal_keeps_the_checkpoint_and_resumes(tmp_path, sig):
+def test_signals_are_answered_while_a_chunk_runs(tmp_path):
+    """The main thread waits inside XLA for the whole chunk, where Python runs no signal handler:
+    both signals must be answered before the chunk ends, the second by stopping at once."""
+    import subprocess
+    import sys
+
+    out = tmp_path / "run"
+    flags = ["--backend", "native", "--population", "8", "--generations", "40", "--stages", "1"]
+    flags += ["--skip-baseline", "--no-video", "--no-check", "--checkpoint-every", "40"]  # one chunk
+    proc = subprocess.Popen(
+        [sys.executable, "-m", "experiments.laikago_jump", *flags, "--out", str(out)],
+        stderr=subprocess.PIPE,
+        stdout=subprocess.DEVNULL,
+        text=True,
+        env=dict(os.environ, PYTHONUNBUFFERED="1"),
+    )
+    seen = []
+    for line in proc.stderr:
+        seen.append(line)
+        if line.startswith("[curriculum stage 0] gen 4/40"):
+            proc.send_signal(signal.SIGINT)
+        elif line.startswith("stopping at the next checkpoint"):
+            proc.send_signal(signal.SIGINT)
+    proc.wait(timeout=120)
+    err = "".join(seen)
+    assert proc.returncode == 130, err
+    assert "stopping at the next checkpoint" in err and "stopped now" in err and "--resume" in err, err
+    assert "gen 40/40" not in err and "Traceback" not in err, err  # stopped inside the chunk
+    assert _cli.main("laikago_jump", "t", ["--out", str(out), "--resume"]) == 0  # from the start
+    metrics = json.loads((out / "metrics.json").read_text())
+    assert metrics["curriculum"]["stages"][0]["generations"] == 40
+
+
+def test_signal_keeps_the_checkpoint_and_resumes(tmp_path):
+    """SIGTERM (a scheduler's stop; the SIGINT path is the same, above) finishes the chunk, saves it."""
     import subprocess
     import sys
 
@@ -393,7 +430,7 @@ def test_signal_keeps_the_checkpoint_and_resumes(tmp_path, sig):
     for line in proc.stderr:  # the progress lines: wait until the search runs
         if line.startswith("[curriculum stage 0] gen"):
             break
-    proc.send_signal(getattr(signal, sig))
+    proc.send_signal(signal.SIGTERM)
     _, err = proc.communicate(timeout=120)
     assert proc.returncode == 130, err
     assert "stopping at the next checkpoint" in err
