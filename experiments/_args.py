@@ -249,4 +249,10 @@ def build_parser(task_name: str, description: str) -> argparse.ArgumentParser:
     p.add_argument("--duration", type=float, help=argparse.SUPPRESS)  # tests only: shorter episodes
     p.add_argument("--out", type=Path, help="run folder (default runs/<task>-<timestamp>/)")
     p.add_argument("--resume", action="store_true", help="continue the run in --out from its checkpoints")
+    p.add_argument(
+        "--status",
+        action="store_true",
+        help="print what --out's checkpoints say (stages finished, the stage in flight, its generation and "
+        "best utility, time spent) and exit; reads only, so it is safe beside the running process",
+    )
     return p

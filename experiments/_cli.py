@@ -298,9 +298,42 @@ def _native_jax_on_cpu(args) -> bool:
     return True
 
 
+def _status(args, task_name: str) -> int:
+    """``--status``: the run folder's progress, from its checkpoints; nothing runs."""
+    if args.out is None:
+        _fail("--status needs --out, the run folder to look at")
+    if not (args.out / "config.json").is_file():
+        _fail(f"--status needs a run folder with config.json; {args.out} has none")
+    try:
+        saved = json.loads((args.out / "config.json").read_text())
+    except ValueError as e:
+        _fail(f"{args.out / 'config.json'} is not JSON: {e}")
+    if saved.get("task") != task_name:
+        _fail(f"{args.out} holds a {saved.get('task')} run, not {task_name}")
+    # It only reads files: never take a GPU from the run that writes them.
+    os.environ.setdefault("JAX_PLATFORMS", "cpu")
+    import mjx_curriculum as mc
+    from experiments._status import status_lines
+
+    config = mc.CurriculumConfig.from_dict(saved["config"])
+    task = mc.tasks.get(task_name)
+    k = config.generations
+    baseline = k * (len(config.stage_envs(task)) + config.split_failed)
+    print(
+        f"{args.out}: {task_name}, preset {saved['preset']}, backend {config.backend}, population "
+        f"{config.resolved_population(task)}, seed {config.seed}"
+    )
+    skip = [n for n in ("curriculum", "baseline") if saved.get(f"skip_{n}")]
+    for line in status_lines(args.out, k, baseline, skip):
+        print(line)
+    return 0
+
+
 def main(task_name: str, description: str, argv=None) -> int:
     parser = build_parser(task_name, description)
     args = parser.parse_args(argv)
+    if args.status:
+        return _status(args, task_name)
     _native_jax_on_cpu(args)
     import jax
 

@@ -11,12 +11,13 @@ from __future__ import annotations
 
 import hashlib
 import json
+import logging
 from pathlib import Path
 from typing import Any
 
 import orbax.checkpoint as ocp
 
-__all__ = ["CheckpointMismatchError", "Checkpointer", "fingerprint"]
+__all__ = ["CheckpointMismatchError", "Checkpointer", "fingerprint", "read_progress"]
 
 
 class CheckpointMismatchError(ValueError):
@@ -27,6 +28,32 @@ def fingerprint(config_dict: dict[str, Any]) -> str:
     """A stable hash of a JSON-serialisable config."""
     text = json.dumps(config_dict, sort_keys=True, default=str)
     return hashlib.sha256(text.encode()).hexdigest()[:16]
+
+
+def read_progress(folder: str | Path) -> tuple[int, dict[str, Any]] | None:
+    """The latest checkpoint's step and progress record in ``folder``, read only.
+
+    Safe beside the process that writes the folder: nothing is created or cleaned up, and
+    a step still being written is not seen. ``None`` where the folder holds no checkpoint.
+    """
+    folder = Path(folder).absolute()
+    if not folder.is_dir():
+        return None
+    absl = logging.getLogger("absl")
+    level = absl.level
+    absl.setLevel(logging.ERROR)  # orbax warns that a read-only manager neither creates nor saves
+    try:
+        manager = ocp.CheckpointManager(folder, options=ocp.CheckpointManagerOptions(read_only=True))
+    finally:
+        absl.setLevel(level)
+    try:
+        step = manager.latest_step()
+        if step is None:
+            return None
+        restored = manager.restore(step, args=ocp.args.Composite(progress=ocp.args.JsonRestore()))
+        return step, restored.progress
+    finally:
+        manager.close()
 
 
 class Checkpointer:

@@ -153,6 +153,39 @@ def test_unwritable_out_exits_2(tmp_path, capsys):
         os.chmod(locked, 0o700)
 
 
+def test_status_of_a_finished_run(run_folder, capsys):
+    metrics = json.loads((run_folder / "metrics.json").read_text())
+    assert _cli.main("laikago_jump", "test", ["--status", "--out", str(run_folder)]) == 0
+    out = capsys.readouterr().out
+    stages = metrics["curriculum"]["stages"]
+    solved = sum(s["success"] for s in stages)
+    assert f"curriculum: {len(stages)} of {len(stages)} planned stages finished, {solved} solved" in out
+    for s in stages:
+        assert f"stage {s['index']} box {s['env']['box_height']:.4g} m: " in out
+        assert f"after {s['generations']} generations, best {s['best_utility']:.3f}" in out
+    assert "curriculum finished" in out and "baseline finished" in out and "metrics.json is written" in out
+
+
+@pytest.mark.parametrize(
+    "argv, message",
+    [
+        (["--status"], "--status needs --out"),
+        (["--status", "--out", "nowhere"], "has none"),
+    ],
+)
+def test_status_bad_input_exits_2(argv, message, capsys):
+    with pytest.raises(SystemExit) as exc:
+        _cli.main("laikago_jump", "test", argv)
+    err = capsys.readouterr().err.strip()
+    assert exc.value.code == 2 and message in err and len(err.splitlines()) == 1
+
+
+def test_status_of_another_tasks_folder_exits_2(run_folder, capsys):
+    with pytest.raises(SystemExit) as exc:
+        _cli.main("half_cheetah_jump", "test", ["--status", "--out", str(run_folder)])
+    assert exc.value.code == 2 and "holds a laikago_jump run" in capsys.readouterr().err
+
+
 def test_non_empty_out_without_resume_is_refused(run_folder, capsys):
     with pytest.raises(SystemExit) as exc:
         _cli.main("laikago_jump", "test", [*FAST, "--out", str(run_folder)])
@@ -436,6 +469,16 @@ def test_signal_keeps_the_checkpoint_and_resumes(tmp_path):
     assert "stopping at the next checkpoint" in err
     assert "--resume" in err and "Traceback" not in err and "Exception ignored" not in err
     assert any((out / "checkpoints" / "curriculum").iterdir())
+    status = subprocess.run(
+        [sys.executable, "-m", "experiments.laikago_jump", "--status", "--out", str(out)],
+        capture_output=True,
+        text=True,
+        check=True,
+    ).stdout
+    # Stopped inside stage 0 at a chunk's end: generations in chunks of 2.
+    generation = int(status.split("now stage 0 box 0 m: generation ")[1].split()[0])
+    assert 0 < generation < 60 and generation % 2 == 0, status
+    assert "baseline: skipped" in status and "metrics.json" not in status
     assert _cli.main("laikago_jump", "t", ["--out", str(out), "--resume"]) == 0
     metrics = json.loads((out / "metrics.json").read_text())
     assert metrics["curriculum"]["stages"][0]["generations"] == 60

@@ -1,0 +1,83 @@
+"""``--status``: what a run folder's checkpoints say about a run in flight or stopped.
+
+Reads only (the run may still be writing the folder) and runs nothing: for the
+curriculum and the baseline, the stages finished, the stage in flight, its
+generation, its best utility so far and the time spent.
+"""
+
+from __future__ import annotations
+
+import math
+from pathlib import Path
+
+__all__ = ["status_lines"]
+
+
+def _height(env: dict) -> str:
+    return f"{env['box_height']:.4g} m"
+
+
+def _best(values, initial) -> float:
+    finite = [v for v in [initial, *values] if v is not None and math.isfinite(v)]
+    return max(finite) if finite else float("nan")
+
+
+def _run_lines(name: str, progress: dict, generations: int) -> list[str]:
+    """Lines for one run's progress record (``Checkpointer.save``'s ``progress``)."""
+    schedule, finished = progress["schedule"], progress["stages"]
+    spent = (
+        f"{progress['wall_time']:.0f} s run by its last checkpoint (compile {progress['compile_time']:.0f} s)"
+    )
+    lines = []
+    if len(schedule) > 1 or finished:
+        solved = sum(bool(s["success"]) for s in finished)
+        lines.append(
+            f"{name}: {len(finished)} of {len(schedule)} planned stages finished, {solved} solved; {spent}"
+        )
+        for s in finished:
+            outcome = "solved" if s["success"] else "failed"
+            lines.append(
+                f"  stage {s['index']} box {_height(s['env'])}: {outcome} after {s['generations']} "
+                f"generations, best {s['best_utility']:.3f}, goal {s['goal_distance']:.3f} m"
+            )
+    else:
+        lines.append(f"{name}: {spent}")
+    if progress["done"]:
+        lines.append(f"  {name} finished")
+        return lines
+    stage = int(progress["stage"])
+    env = schedule[stage]["env"] if stage < len(schedule) else None
+    where = f"stage {stage}" + (f" box {_height(env)}" if env is not None else "")
+    gen = int(progress["generation"])
+    best = _best(progress["best"], progress["initial_utility"])
+    lines.append(
+        f"  now {where}: generation {gen} of {generations}, best so far {best:.3f} "
+        f"(start {progress['initial_utility']:.3f})"
+    )
+    return lines
+
+
+def status_lines(out: Path, stage_generations: int, baseline_generations: int, skip=()) -> list[str]:
+    """The status of the run in ``out``.
+
+    Args:
+      out: a run folder (``docs/outputs.md``).
+      stage_generations: K, a curriculum stage's generation budget.
+      baseline_generations: the baseline's whole budget.
+      skip: the runs that the run's configuration skips (``"curriculum"``, ``"baseline"``).
+    """
+    from mjx_curriculum.checkpoint import read_progress
+
+    lines = []
+    for name, generations in (("curriculum", stage_generations), ("baseline", baseline_generations)):
+        if name in skip:
+            lines.append(f"{name}: skipped")
+            continue
+        found = read_progress(out / "checkpoints" / name)
+        if found is None:
+            lines.append(f"{name}: no checkpoint yet")
+            continue
+        lines += _run_lines(name, found[1], generations)
+    if (out / "metrics.json").is_file():
+        lines.append("the run has ended: metrics.json is written")
+    return lines
