@@ -106,6 +106,11 @@ class Stopper:
 
 def _exit_now(farewell: str):
     def stop_now():
+        for stream in (sys.stdout, sys.stderr):  # what was printed before, e.g. to a file
+            try:
+                stream.flush()
+            except (OSError, ValueError):
+                pass
         os.write(
             2, f"\nstopped now: the generations since the last checkpoint are lost. {farewell}\n".encode()
         )

@@ -422,10 +422,10 @@ def test_signals_are_answered_while_a_chunk_runs(tmp_path):
     flags += ["--skip-baseline", "--no-video", "--no-check", "--checkpoint-every", "40"]  # one chunk
     proc = subprocess.Popen(
         [sys.executable, "-m", "experiments.laikago_jump", *flags, "--out", str(out)],
-        stderr=subprocess.PIPE,
-        stdout=subprocess.DEVNULL,
+        stderr=subprocess.PIPE,  # line-buffered in the child; stdout, to a pipe, is block-buffered
+        stdout=subprocess.PIPE,
         text=True,
-        env=dict(os.environ, PYTHONUNBUFFERED="1"),
+        env={k: v for k, v in os.environ.items() if k != "PYTHONUNBUFFERED"},
     )
     seen = []
     for line in proc.stderr:
@@ -439,6 +439,7 @@ def test_signals_are_answered_while_a_chunk_runs(tmp_path):
     assert proc.returncode == 130, err
     assert "stopping at the next checkpoint" in err and "stopped now" in err and "--resume" in err, err
     assert "gen 40/40" not in err and "Traceback" not in err, err  # stopped inside the chunk
+    assert f"output {out}" in proc.stdout.read()  # what it printed first is not lost with the process
     assert _cli.main("laikago_jump", "t", ["--out", str(out), "--resume"]) == 0  # from the start
     metrics = json.loads((out / "metrics.json").read_text())
     assert metrics["curriculum"]["stages"][0]["generations"] == 40
