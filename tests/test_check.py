@@ -418,6 +418,24 @@ def test_direct_search_at_population_256_on_the_010m_box_is_as_recorded(laikago)
     assert float(m.max_height[0]) > 0.53  # the torso leaps 5 cm and more above its standing 0.48 m
 
 
+def test_direct_search_at_population_256_on_the_020m_box_is_as_recorded(laikago):
+    # The same direct search on the 0.20 m box (docs/RESULTS.md), stopped before the end of its
+    # 3300 generations, not solved: its best, re-scored on its box, is the recorded near miss with
+    # the forefeet on the box, far from the goal beyond it.
+    _, fitness = _fast_preset_fitness(laikago)
+    name = "laikago_cpu_native_fast_preset_direct256_0.20m_partial"
+    record = _result_json(f"{name}.json")
+    assert record["population"] == record["config"]["population"] == 256
+    assert record["generation_budget"] == 3300 and record["config"]["heights"][-1] == 0.2
+    gens = record["generations_run"]
+    assert gens == len(record["best_per_generation"]) and record["rollouts"] == gens * 256
+    assert record["best_utility_so_far"] == pytest.approx(max(record["best_per_generation"]), abs=1e-4)
+    m = fitness.metrics(_result_knots(f"{name}_knots.npz", "baseline_best_knots")[None], 0.20)
+    assert float(m.utility[0]) == pytest.approx(record["best_utility_so_far"], rel=0.01)
+    assert not bool(m.success[0]) and not record["replay_c_mujoco"]["success"]
+    assert float(m.goal_distance[0]) > 0.9
+
+
 def test_height_sweep_drops_boxes_outside_the_task_and_may_have_no_band(native_fitness, short_laikago):
     native_fitness, _ = native_fitness
     home = np.zeros(native_fitness.knot_shape, np.float32)  # the home pose held: never a success
