@@ -2,7 +2,7 @@
 
 Reads only (the run may still be writing the folder) and runs nothing: for the
 curriculum and the baseline, the stages finished, the stage in flight, its
-generation, its best utility so far and the time spent.
+generation, its best utility so far, its restarts and the time spent.
 """
 
 from __future__ import annotations
@@ -50,9 +50,10 @@ def _run_lines(name: str, progress: dict, generations: int) -> list[str]:
     where = f"stage {stage}" + (f" box {_height(env)}" if env is not None else "")
     gen = int(progress["generation"])
     best = _best(progress["best"], progress["initial_utility"])
+    restarts = progress.get("restarts")  # absent from checkpoints written before it was recorded
     lines.append(
         f"  now {where}: generation {gen} of {generations}, best so far {best:.3f} "
-        f"(start {progress['initial_utility']:.3f})"
+        f"(start {progress['initial_utility']:.3f})" + ("" if restarts is None else f", {restarts} restarts")
     )
     return lines
 

@@ -484,6 +484,8 @@ def _save(checkpointer, carry, progress_state, timer, t0, stage_t0: float | None
     if stage_t0 is not None:  # inside a stage: what it has run so far, for a resumed stage's wall time
         state["stage_elapsed"] = time.perf_counter() - stage_t0
     state["compile_time"] = progress_state["compile_time"] + timer.seconds
+    # The stage's restarts so far, for --status (the carry holds them; reading it needs its template).
+    state["restarts"] = int(carry["restarts"])
     checkpointer.save(_step_of(progress_state), carry, state)
 
 

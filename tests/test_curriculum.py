@@ -15,6 +15,7 @@ import numpy as np
 import pytest
 
 import mjx_curriculum as mc
+from experiments._status import _run_lines
 from mjx_curriculum import curriculum as cur
 from mjx_curriculum import report
 from mjx_curriculum import search as search_lib
@@ -301,13 +302,15 @@ def test_sigma_history_and_cap(tiny_task):
     np.testing.assert_allclose(pinned.stages[0].sigma_per_generation, 0.3, rtol=1e-5)
 
 
-def test_restart_on_stagnation(tiny_task):
+def test_restart_on_stagnation(tiny_task, tmp_path):
     # Patience 1: every generation that does not beat the best so far restarts the strategy at the
     # best, with the restart step size; the best itself is never lost.
     config = mc.CurriculumConfig(
         **dict(TINY, heights=(0.0,), generations=8), restart_patience=1, restart_sigma=0.05
     )
-    for r in (mc.run_curriculum(tiny_task, config), mc.run_baseline(tiny_task, config)):
+    checkpointed = dataclasses.replace(config, checkpoint_every=2)
+    baseline = mc.run_baseline(tiny_task, checkpointed, checkpoint_dir=tmp_path / "b")
+    for r in (mc.run_curriculum(tiny_task, config), baseline):
         s = r.stages[0]
         running = np.maximum.accumulate(np.concatenate([[s.initial_utility], s.best_per_generation]))
         stalled = s.best_per_generation <= running[:-1]
@@ -318,6 +321,11 @@ def test_restart_on_stagnation(tiny_task):
         assert s.best_utility >= running[-1] - 1e-3
         assert s.summary()["restarts"] == s.restarts
         assert mc.StageResult.from_json(s.to_json()).restarts == s.restarts
+    # The checkpoint's progress record counts them too, for --status.
+    _, progress = mc.checkpoint.read_progress(tmp_path / "b")
+    assert progress["restarts"] == baseline.stages[0].restarts > 0
+    in_flight = dict(progress, done=False, stage=0, generation=6)
+    assert _run_lines("baseline", in_flight, 8)[-1].endswith(f", {progress['restarts']} restarts")
     # Without it, no restarts (and the tiny run above with the default matches earlier behaviour).
     plain = mc.run_curriculum(tiny_task, mc.CurriculumConfig(**dict(TINY, heights=(0.0,), generations=8)))
     assert plain.stages[0].restarts == 0
