@@ -329,6 +329,39 @@ def _status(args, task_name: str) -> int:
     return 0
 
 
+def _write_stopped(out, task, config, args, initial, curriculum, mc, report, jax) -> None:
+    """A stopped run's metrics.json, best_knots.npz and curves.png: what its checkpoints hold (the
+    stages finished and the one in flight), so a run cut short by a time limit leaves its results."""
+    try:
+        runs = {}
+        for name, skipped in (("curriculum", args.skip_curriculum), ("baseline", args.skip_baseline)):
+            if name == "curriculum" and curriculum is not None:
+                runs[name] = curriculum  # it ended before the stop
+            elif not skipped:
+                folder = out / "checkpoints" / name
+                runs[name] = mc.stopped_result(task, config, folder, name, initial_knots=initial)
+            else:
+                runs[name] = None
+        if all(r is None for r in runs.values()):
+            return  # stopped before the first save: nothing to report
+        report.write_metrics(
+            out, task.name, jax.devices()[0].device_kind, runs["curriculum"], runs["baseline"], stopped=True
+        )
+        names = " vs ".join(n for n, r in runs.items() if r is not None)
+        report.plot_curves(
+            out / "curves.png", runs["curriculum"], runs["baseline"], title=f"{task.name}: {names} (stopped)"
+        )
+        for result in runs.values():
+            if result is not None:
+                print(report.summary_table(result), file=sys.stderr)
+        print(
+            f"wrote metrics.json, best_knots.npz, curves.png (to the last checkpoint) to {out}",
+            file=sys.stderr,
+        )
+    except Exception as e:  # the checkpoints and the resume command matter more than these files
+        print(f"warning: no metrics.json for the stopped run ({type(e).__name__}: {e})", file=sys.stderr)
+
+
 def main(task_name: str, description: str, argv=None) -> int:
     parser = build_parser(task_name, description)
     args = parser.parse_args(argv)
@@ -442,6 +475,7 @@ def main(task_name: str, description: str, argv=None) -> int:
         except KeyboardInterrupt:
             bar.close()
             report_mujoco_log(mujoco_log)
+            _write_stopped(out, task, config, args, initial, curriculum, mc, report, jax)
             print(f"\ninterrupted; checkpoints kept. {resume}", file=sys.stderr)
             return 130
         finally:

@@ -7,6 +7,7 @@ generation, its best utility so far, its restarts and the time spent.
 
 from __future__ import annotations
 
+import json
 import math
 from pathlib import Path
 
@@ -79,6 +80,14 @@ def status_lines(out: Path, stage_generations: int, baseline_generations: int, s
             lines.append(f"{name}: no checkpoint yet")
             continue
         lines += _run_lines(name, found[1], generations)
-    if (out / "metrics.json").is_file():
-        lines.append("the run has ended: metrics.json is written")
+    metrics = out / "metrics.json"
+    if metrics.is_file():
+        try:
+            stopped = json.loads(metrics.read_text()).get("stopped", False)
+        except ValueError:  # being written
+            stopped = False
+        if stopped:
+            lines.append("the run was stopped: metrics.json holds what its checkpoints held then")
+        else:
+            lines.append("the run has ended: metrics.json is written")
     return lines

@@ -3,7 +3,7 @@
 from mjx_curriculum import check, checkpoint, rbf, refine, retime, robust, tasks
 from mjx_curriculum.check import CheckConfig, height_sweep, make_check
 from mjx_curriculum.config import STRATEGIES, CurriculumConfig, EnvAxis, default_population
-from mjx_curriculum.curriculum import request_stop, run_baseline, run_curriculum
+from mjx_curriculum.curriculum import request_stop, run_baseline, run_curriculum, stopped_result
 from mjx_curriculum.fitness import (
     DIVERGED_UTILITY,
     EpisodeMetrics,
@@ -56,6 +56,7 @@ __all__ = [
     "robust",
     "run_baseline",
     "run_curriculum",
+    "stopped_result",
     "tasks",
     "with_box_height",
     "with_env",

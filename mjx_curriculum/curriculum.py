@@ -66,6 +66,7 @@ __all__ = [
     "request_stop",
     "run_baseline",
     "run_curriculum",
+    "stopped_result",
 ]
 
 
@@ -87,12 +88,8 @@ def _run(
     )
     search = search_lib.Search(task, config, fitness, run, generations)
     chunk = config.chunk(generations)
-    config_dict = dict(config.to_dict(), run=run, task=task.name)
-    if math.isfinite(task.max_body_contact):  # part of the success test, which ends stages early
-        config_dict["max_body_contact"] = task.max_body_contact
     start_knots = _initial_knots(initial_knots, search.knot_shape)
-    if initial_knots is not None:  # part of the fingerprint: a resume must start from the same knots
-        config_dict["initial_knots"] = start_knots.tolist()
+    config_dict = _config_dict(task, config, run, None if initial_knots is None else start_knots)
     checkpointer = None
     if checkpoint_dir is not None:
         # The check only measures: a resumed run may add or change it. Options added since, when
@@ -411,6 +408,15 @@ def _run(
 _check_for = functools.lru_cache(maxsize=8)(check_lib.make_check)
 
 
+def _config_dict(task: Task, config: CurriculumConfig, run: str, start_knots: Any) -> dict[str, Any]:
+    d = dict(config.to_dict(), run=run, task=task.name)
+    if math.isfinite(task.max_body_contact):  # part of the success test, which ends stages early
+        d["max_body_contact"] = task.max_body_contact
+    if start_knots is not None:  # part of the fingerprint: a resume must start from the same knots
+        d["initial_knots"] = np.asarray(start_knots).tolist()
+    return d
+
+
 def _env_dict(env: EnvParams) -> dict[str, float]:
     return {k: float(getattr(env, k)) for k in ENV_FIELDS}
 
@@ -533,6 +539,49 @@ def run_curriculum(
         progress,
         mesh,
         initial_knots,
+    )
+
+
+def stopped_result(
+    task: Task | str,
+    config: CurriculumConfig,
+    checkpoint_dir: str | Path,
+    run: str = "curriculum",
+    *,
+    initial_knots: Any = None,
+) -> CurriculumResult | None:
+    """What the latest checkpoint in ``checkpoint_dir`` holds of a run, stopped or not, as a result.
+
+    For the outputs of a run that a stop (:func:`request_stop`, Ctrl-C) ended early: its finished
+    stages, and in ``stopped`` the stage in flight (:meth:`CurriculumResult.from_progress`). Reads
+    only. ``None`` where the folder holds no checkpoint.
+
+    Args:
+      task, config: the run's (a resumed run's saved configuration).
+      checkpoint_dir: the run's ``checkpoint_dir``.
+      run: ``"curriculum"`` or ``"baseline"``.
+      initial_knots: as given to :func:`run_curriculum`.
+    """
+    if run not in ("curriculum", "baseline"):
+        raise ValueError(f"run must be 'curriculum' or 'baseline', got {run!r}")
+    task = tasks_lib.get(task) if isinstance(task, str) else task
+    found = ckpt_lib.read_progress(checkpoint_dir)
+    if found is None:
+        return None
+    planned = len(config.stage_envs(task))
+    shape = (config.num_points, task.action_dim)
+    start = None if initial_knots is None else _initial_knots(initial_knots, shape)
+    return CurriculumResult.from_progress(
+        found[1],
+        run=run,
+        task=task.name,
+        backend=fitness_lib.default_backend() if config.backend == "auto" else config.backend,
+        population=config.resolved_population(task),
+        config=_config_dict(task, config, run, start),
+        planned_stages=planned if run == "curriculum" else 1,
+        stage_generations=config.generations * (1 if run == "curriculum" else planned + config.split_failed),
+        rollout_steps=task.num_steps * task.n_substeps,
+        episodes=config.fitness_options.episodes,
     )
 
 

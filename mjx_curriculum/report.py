@@ -8,7 +8,7 @@ from __future__ import annotations
 
 import json
 from pathlib import Path
-from typing import Any
+from typing import Any, NamedTuple
 
 import numpy as np
 
@@ -192,6 +192,26 @@ _RUN = {
         "compile_time_s": {"type": "number", "minimum": 0},
         "env_steps": {"type": "integer", "minimum": 0},
         "stages": {"type": "array", "items": _STAGE},
+        # Absent from files written before stopped runs wrote metrics.json.
+        "stopped": {
+            "oneOf": [
+                {"type": "null"},
+                {
+                    "type": "object",
+                    "required": ["stage", "env", "generation", "generations", "best_utility"],
+                    "properties": {
+                        "stage": {"type": "integer", "minimum": 0},
+                        "env": {"type": "object"},
+                        "planned": {"type": ["integer", "null"]},
+                        "generation": {"type": "integer", "minimum": 0},
+                        "generations": {"type": "integer", "minimum": 1},
+                        "best_utility": {"type": ["number", "null"]},
+                        "initial_utility": {"type": ["number", "null"]},
+                        "restarts": {"type": "integer", "minimum": 0},
+                    },
+                },
+            ]
+        },
     },
 }
 METRICS_SCHEMA: dict[str, Any] = {
@@ -204,6 +224,7 @@ METRICS_SCHEMA: dict[str, Any] = {
         "device": {"type": "string"},
         "curriculum": {"oneOf": [_RUN, {"type": "null"}]},
         "baseline": {"oneOf": [_RUN, {"type": "null"}]},
+        "stopped": {"type": "boolean"},  # absent from files written before stopped runs wrote one
     },
 }
 
@@ -225,12 +246,18 @@ def write_metrics(
     device: str,
     curriculum: CurriculumResult | None,
     baseline: CurriculumResult | None,
+    stopped: bool = False,
 ) -> Path:
-    """``metrics.json`` and ``best_knots.npz`` in ``folder``."""
+    """``metrics.json`` and ``best_knots.npz`` in ``folder``.
+
+    ``stopped``: a stop ended the run before its end; the results are what its checkpoints held
+    (:func:`mjx_curriculum.stopped_result`), and a run that had not started is ``None``.
+    """
     data = {
         "schema_version": SCHEMA_VERSION,
         "task": task,
         "device": device,
+        "stopped": bool(stopped),
         "curriculum": curriculum.summary() if curriculum else None,
         "baseline": baseline.summary() if baseline else None,
     }
@@ -262,6 +289,29 @@ def _best_so_far(initial: float, per_generation: np.ndarray) -> np.ndarray:
     return np.fmax.accumulate(values)[1:]
 
 
+class _InFlight(NamedTuple):
+    """What ``plot_curves`` draws of a stopped run's stage in flight (``success`` None: undecided)."""
+
+    env: dict
+    best_per_generation: np.ndarray
+    initial_utility: float
+    success: None = None
+
+
+def _drawn_stages(result: CurriculumResult) -> list:
+    """The run's stages, then its stage in flight when a stop ended it."""
+    st = result.stopped
+    if st is None:
+        return list(result.stages)
+    initial = st["initial_utility"]
+    flight = _InFlight(
+        st["env"],
+        np.asarray(st["best_per_generation"], np.float64),
+        -np.inf if initial is None else float(initial),
+    )
+    return [*result.stages, flight]
+
+
 def plot_curves(
     path: Path, curriculum: CurriculumResult | None, baseline: CurriculumResult | None, title: str = ""
 ) -> Path:
@@ -280,18 +330,18 @@ def plot_curves(
     if curriculum is not None:
         start, last_label = 0, None
         refined = False
-        total = max(1, sum(len(st.best_per_generation) for st in curriculum.stages))
+        total = max(1, sum(len(st.best_per_generation) for st in _drawn_stages(curriculum)))
         if baseline is not None:
-            total = max(total, len(baseline.stages[0].best_per_generation))
-        for s in curriculum.stages:
+            total = max(total, len(_drawn_stages(baseline)[0].best_per_generation))
+        for s in _drawn_stages(curriculum):
             gens = np.arange(start, start + len(s.best_per_generation)) + 1
-            color = "tab:blue" if s.success else "tab:red"
+            color = "tab:gray" if s.success is None else ("tab:blue" if s.success else "tab:red")
             ax.plot(gens, _plottable(s.best_per_generation), "-", color=color, lw=0.7, alpha=0.45)
             ax.plot(gens, _best_so_far(s.initial_utility, s.best_per_generation), "-", color=color, lw=1.8)
-            if not len(gens):  # --stop-when-solved and a start that already succeeded: no generation
+            if not len(gens) and s.success is not None:  # a start that already succeeded: no generation
                 ax.plot(start + 0.5, s.initial_utility, "o", color=color, ms=4)
                 at_start = True
-            r = s.refinement
+            r = getattr(s, "refinement", None)
             if r is not None and r["accepted"] and _is_number(r["utility_after"]):
                 ax.plot(gens[-1] if len(gens) else start + 0.5, r["utility_after"], "^", color=color, ms=6)
                 refined = True
@@ -318,11 +368,22 @@ def plot_curves(
             ax.plot([], [], "-", color="tab:blue", label="curriculum (stage solved)")
         if not all(s.success for s in curriculum.stages):
             ax.plot([], [], "-", color="tab:red", label="curriculum (stage failed)")
+        if curriculum.stopped is not None:
+            st = curriculum.stopped
+            ax.plot(
+                [], [], "-", color="tab:gray", label=f"curriculum (stopped at generation {st['generation']})"
+            )
         if refined:
             ax.plot([], [], "^", color="0.3", ls="none", label="after gradient refinement")
     if baseline is not None:
-        s = baseline.stages[0]
+        s = _drawn_stages(baseline)[0]
         gens = np.arange(1, len(s.best_per_generation) + 1)
+        if s.success is None:
+            label = (
+                f"baseline ({_height_label(s.env['box_height'])} m box, stopped at generation {len(gens)})"
+            )
+        else:
+            label = f"baseline ({_height_label(s.env['box_height'])} m box{', solved' if s.success else ''})"
         ax.plot(gens, _plottable(s.best_per_generation), "--", color="k", lw=0.7, alpha=0.45)
         ax.plot(
             gens,
@@ -330,19 +391,19 @@ def plot_curves(
             "--",
             color="k",
             lw=1.5,
-            label=f"baseline ({_height_label(s.env['box_height'])} m box{', solved' if s.success else ''})",
+            label=label,
         )
-        if not len(s.best_per_generation):
+        if not len(s.best_per_generation) and s.success is not None:
             ax.plot(0.5, s.initial_utility, "o", color="k", ms=4)
             at_start = True
-        r = s.refinement
+        r = getattr(s, "refinement", None)
         if r is not None and r["accepted"] and _is_number(r["utility_after"]):
             ax.plot(len(s.best_per_generation), r["utility_after"], "^", color="k", ms=6)
     if at_start:
         ax.plot([], [], "o", color="0.3", ls="none", ms=4, label="solved by its start (no generation)")
     ax.plot([], [], "-", color="0.3", lw=0.7, alpha=0.45, label="thin: each generation's best member")
     runs = [r for r in (curriculum, baseline) if r is not None]
-    gaps = any(np.any(np.isnan(_plottable(st.best_per_generation))) for r in runs for st in r.stages)
+    gaps = any(np.any(np.isnan(_plottable(st.best_per_generation))) for r in runs for st in _drawn_stages(r))
     xlabel = "generation" + ("; above: each stage's box height, m" if curriculum is not None else "")
     ax.set_xlabel(xlabel + (" (gaps: every member of that generation diverged)" if gaps else ""))
     ax.set_ylabel("best utility J (the search's objective)")
@@ -399,11 +460,22 @@ def summary_table(result: CurriculumResult) -> str:
                 + ("kept" if r["accepted"] else "not kept")
                 + ("" if r["finite"] else "; stopped at a non-finite gradient")
             )
+    st = result.stopped
+    if st is not None:
+        best = "-" if st["best_utility"] is None else f"{st['best_utility']:.2f}"
+        lines.append(
+            f"{st['stage']:>5} {st['env']['box_height']:>9.3f} {best:>10} {'stopped':>7} "
+            f"{st['generation']:>6}  (of {st['generations']}; {st['restarts']} restarts)"
+        )
     status = (
         "solved"
         if result.solved
         else (f"failed at stage {result.failed_stage}" if result.failed_stage is not None else "incomplete")
     )
+    if st is not None and not result.solved:
+        status = "stopped" + (
+            f", failed at stage {result.failed_stage}" if result.failed_stage is not None else ""
+        )
     lines.append(
         f"{status}; wall {result.wall_time:.1f} s, compile {result.compile_time:.1f} s, "
         f"{result.env_steps / max(result.wall_time, 1e-9):.3g} env-steps/s"

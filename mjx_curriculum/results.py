@@ -118,6 +118,9 @@ class CurriculumResult:
     wall_time: float
     compile_time: float
     env_steps: int
+    # The stage in flight when a stop (request_stop, Ctrl-C) ended the run before its end: what its
+    # checkpoint held (see ``from_progress``); None for a run that ended.
+    stopped: dict[str, Any] | None = None
 
     @property
     def solved(self) -> bool:
@@ -158,6 +161,9 @@ class CurriculumResult:
             "compile_time_s": self.compile_time,
             "env_steps": self.env_steps,
             "stages": [s.summary() for s in self.stages],
+            "stopped": None
+            if self.stopped is None
+            else {k: v for k, v in self.stopped.items() if k != "best_per_generation"},
         }
 
     def arrays(self) -> dict[str, np.ndarray]:
@@ -169,4 +175,77 @@ class CurriculumResult:
             out[f"stage{s.index}_best_per_generation"] = s.best_per_generation
             out[f"stage{s.index}_mean_per_generation"] = s.mean_per_generation
             out[f"stage{s.index}_sigma_per_generation"] = s.sigma_per_generation
+        if self.stopped is not None:
+            out["stopped_best_per_generation"] = np.asarray(self.stopped["best_per_generation"], np.float32)
         return out
+
+    @classmethod
+    def from_progress(
+        cls,
+        progress: dict[str, Any],
+        *,
+        run: str,
+        task: str,
+        backend: str,
+        population: int,
+        config: dict[str, Any],
+        planned_stages: int,
+        stage_generations: int,
+        rollout_steps: int,
+        episodes: int = 1,
+    ) -> CurriculumResult:
+        """What a checkpoint's progress record (``checkpoint.read_progress``) says a run has done.
+
+        A run stopped before its end keeps its finished stages and, in ``stopped``, the stage in
+        flight: ``stage``, ``env``, ``planned``, ``generation`` (run by the last save),
+        ``generations`` (the stage's budget), ``best_utility`` (its best so far, counting its start),
+        ``initial_utility``, ``restarts`` and ``best_per_generation``.
+
+        Args:
+          progress: the progress record.
+          run, task, backend, population, config: as the finished run's result holds them.
+          planned_stages: the configured stages.
+          stage_generations: a stage's generation budget (the baseline's: its whole budget).
+          rollout_steps: physics steps of one rollout (``task.num_steps * task.n_substeps``).
+          episodes: rollouts per member (``FitnessOptions.episodes``).
+        """
+        stages = [StageResult.from_json(s) for s in progress["stages"]]
+        stopped = None
+        generations = sum(s.generations for s in stages)
+        if not progress["done"]:
+            stage = int(progress["stage"])
+            entry = progress["schedule"][stage]
+            best = [float(v) for v in progress["best"]]
+            initial = progress["initial_utility"]
+            finite = [v for v in [initial, *best] if v is not None and np.isfinite(v)]
+            stopped = {
+                "stage": stage,
+                "env": dict(entry["env"]),
+                "planned": entry["planned"],
+                "generation": int(progress["generation"]),
+                "generations": int(stage_generations),
+                "best_utility": max(finite) if finite else None,
+                "initial_utility": initial,
+                "restarts": int(progress.get("restarts", 0)),
+                "best_per_generation": best,
+            }
+            generations += int(progress["generation"])
+        rollouts = (
+            generations * population * episodes
+            + progress.get("retime_rollouts", 0) * episodes
+            + progress.get("nominal_rollouts", 0)
+        )
+        return cls(
+            run=run,
+            task=task,
+            backend=backend,
+            population=population,
+            config=config,
+            stages=stages,
+            planned_stages=planned_stages,
+            failed_stage=cls.first_unrecovered_failure(stages),
+            wall_time=float(progress["wall_time"]),
+            compile_time=float(progress["compile_time"]),
+            env_steps=int(rollouts * rollout_steps),
+            stopped=stopped,
+        )

@@ -508,6 +508,47 @@ def test_request_stop_ends_the_run_at_the_next_checkpoint(tiny_task, tmp_path):
         np.testing.assert_array_equal(a.best_knots, b.best_knots)
 
 
+def test_stopped_result_holds_the_finished_stages_and_the_stage_in_flight(tiny_task, tmp_path):
+    config = mc.CurriculumConfig(**dict(TINY, generations=4, checkpoint_every=2, continue_on_failure=True))
+    folder = tmp_path / "c"
+    seen = []
+
+    def ask(p):
+        seen.append(p)
+        if (p.stage, p.generation) == (1, 1):
+            mc.request_stop()
+
+    assert mc.stopped_result(tiny_task, config, folder) is None  # nothing saved yet
+    with pytest.raises(KeyboardInterrupt):
+        mc.run_curriculum(tiny_task, config, checkpoint_dir=folder, progress=ask)
+    part = mc.stopped_result(tiny_task, config, folder)
+    assert [s.index for s in part.stages] == [0] and part.stages[0].generations == 4
+    st = part.stopped
+    assert (st["stage"], st["generation"], st["generations"]) == (1, 2, 4)
+    assert st["env"]["box_height"] == 0.05 and st["planned"] == 1
+    assert st["best_per_generation"] == pytest.approx([p.best_utility for p in seen if p.stage == 1])
+    assert st["best_utility"] == max(st["initial_utility"], *st["best_per_generation"])
+    assert part.env_steps == (4 + 2) * 8 * tiny_task.num_steps * tiny_task.n_substeps
+    assert not part.solved and part.planned_stages == 3
+    report.write_metrics(tmp_path, tiny_task.name, "cpu", part, None, stopped=True)
+    metrics = json.loads((tmp_path / "metrics.json").read_text())
+    jsonschema.validate(metrics, report.METRICS_SCHEMA)
+    assert metrics["stopped"] and metrics["curriculum"]["stopped"]["generation"] == 2
+    assert "best_per_generation" not in metrics["curriculum"]["stopped"]  # the curve is in the npz
+    with np.load(tmp_path / "best_knots.npz") as z:
+        np.testing.assert_allclose(z["curriculum_stopped_best_per_generation"], st["best_per_generation"])
+    assert "stopped" in report.summary_table(part).splitlines()[-2]
+    report.plot_curves(tmp_path / "curves.png", part, None)
+    assert (tmp_path / "curves.png").stat().st_size > 0
+
+    finished = mc.run_curriculum(tiny_task, config, checkpoint_dir=folder)
+    again = mc.stopped_result(tiny_task, config, folder)  # the last save is the run's end
+    assert again.stopped is None and again.env_steps == finished.env_steps
+    assert [s.summary() for s in again.stages] == [s.summary() for s in finished.stages]
+    with pytest.raises(ValueError, match="'curriculum' or 'baseline'"):
+        mc.stopped_result(tiny_task, config, folder, "both")
+
+
 def test_a_resumed_stage_keeps_the_time_it_ran_before(tiny_task, tmp_path):
     # The first run spends `pause` seconds inside stage 0 (in its progress callback), then stops;
     # the resumed stage's wall time counts that time too, not only what ran after the resume.

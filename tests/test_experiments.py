@@ -479,10 +479,19 @@ def test_signal_keeps_the_checkpoint_and_resumes(tmp_path):
     # Stopped inside stage 0 at a chunk's end: generations in chunks of 2.
     generation = int(status.split("now stage 0 box 0 m: generation ")[1].split()[0])
     assert 0 < generation < 60 and generation % 2 == 0, status
-    assert "baseline: skipped" in status and "metrics.json" not in status
+    assert "baseline: skipped" in status and "the run was stopped: metrics.json holds" in status
+    # The stopped run's outputs: what its checkpoint held, the stage in flight included.
+    metrics = json.loads((out / "metrics.json").read_text())
+    jsonschema.validate(metrics, report.METRICS_SCHEMA)
+    assert metrics["stopped"] and metrics["baseline"] is None
+    assert metrics["curriculum"]["stages"] == []
+    assert metrics["curriculum"]["stopped"]["generation"] == generation
+    assert (out / "curves.png").is_file() and (out / "best_knots.npz").is_file()
+    assert "wrote metrics.json, best_knots.npz, curves.png (to the last checkpoint)" in err
     assert _cli.main("laikago_jump", "t", ["--out", str(out), "--resume"]) == 0
     metrics = json.loads((out / "metrics.json").read_text())
     assert metrics["curriculum"]["stages"][0]["generations"] == 60
+    assert not metrics["stopped"] and metrics["curriculum"]["stopped"] is None
 
 
 def test_no_opengl_is_a_warning_not_a_failure(tmp_path, monkeypatch, capsys):
