@@ -371,7 +371,11 @@ def plot_curves(
         if curriculum.stopped is not None:
             st = curriculum.stopped
             ax.plot(
-                [], [], "-", color="tab:gray", label=f"curriculum (stopped at generation {st['generation']})"
+                [],
+                [],
+                "-",
+                color="tab:gray",
+                label=f"curriculum (stage in flight, stopped at its generation {st['generation']})",
             )
         if refined:
             ax.plot([], [], "^", color="0.3", ls="none", label="after gradient refinement")
