@@ -329,9 +329,14 @@ def _status(args, task_name: str) -> int:
     return 0
 
 
-def _write_stopped(out, task, config, args, initial, curriculum, mc, report, jax) -> None:
+def _write_stopped(out, task, config, args, initial, curriculum) -> None:
     """A stopped run's metrics.json, best_knots.npz and curves.png: what its checkpoints hold (the
     stages finished and the one in flight), so a run cut short by a time limit leaves its results."""
+    import jax
+
+    import mjx_curriculum as mc
+    from mjx_curriculum import report
+
     try:
         runs = {}
         for name, skipped in (("curriculum", args.skip_curriculum), ("baseline", args.skip_baseline)):
@@ -475,7 +480,7 @@ def main(task_name: str, description: str, argv=None) -> int:
         except KeyboardInterrupt:
             bar.close()
             report_mujoco_log(mujoco_log)
-            _write_stopped(out, task, config, args, initial, curriculum, mc, report, jax)
+            _write_stopped(out, task, config, args, initial, curriculum)
             print(f"\ninterrupted; checkpoints kept. {resume}", file=sys.stderr)
             return 130
         finally:
