@@ -419,21 +419,31 @@ def test_direct_search_at_population_256_on_the_010m_box_is_as_recorded(laikago)
 
 
 def test_direct_search_at_population_256_on_the_020m_box_is_as_recorded(laikago):
-    # The same direct search on the 0.20 m box (docs/RESULTS.md), stopped before the end of its
-    # 3300 generations, not solved: its best, re-scored on its box, is the recorded near miss with
-    # the forefeet on the box, far from the goal beyond it.
+    # The same direct search on the 0.20 m box (docs/RESULTS.md), run to the end of its 3300
+    # generations (the preset's curriculum budget to 0.20 m), not solved: its best (the best found,
+    # retimed once at the end), re-scored on its box, is the recorded near miss with the forefeet on
+    # the box, far from the goal beyond it.
     _, fitness = _fast_preset_fitness(laikago)
-    name = "laikago_cpu_native_fast_preset_direct256_0.20m_partial"
-    record = _result_json(f"{name}.json")
-    assert record["population"] == record["config"]["population"] == 256
-    assert record["generation_budget"] == 3300 and record["config"]["heights"][-1] == 0.2
-    gens = record["generations_run"]
-    assert gens == len(record["best_per_generation"]) and record["rollouts"] == gens * 256
-    assert record["best_utility_so_far"] == pytest.approx(max(record["best_per_generation"]), abs=1e-4)
-    m = fitness.metrics(_result_knots(f"{name}_knots.npz", "baseline_best_knots")[None], 0.20)
-    assert float(m.utility[0]) == pytest.approx(record["best_utility_so_far"], rel=0.01)
-    assert not bool(m.success[0]) and not record["replay_c_mujoco"]["success"]
-    assert float(m.goal_distance[0]) > 0.9
+    name = "laikago_cpu_native_fast_preset_direct256_0.20m"
+    record = _result_json(f"{name}_metrics.json")
+    jsonschema.validate(record, report.METRICS_SCHEMA)
+    assert record["curriculum"] is None
+    base = record["baseline"]
+    assert (base["population"], base["solved"], base["failed_stage"]) == (256, False, 0)
+    (stage,) = base["stages"]
+    assert stage["env"]["box_height"] == 0.2 and stage["generations"] == 3300
+    assert not stage["success"] and not stage["check"]["replay"]["success"]
+    retimed = stage["final_retime"]["candidates"] + 1  # the failed best and its retimings, one batch
+    assert base["env_steps"] == (3300 * 256 + retimed) * 2000
+    with np.load(RESULTS / f"{name}_knots.npz") as z:
+        best = z["baseline_stage0_best_knots"].astype(np.float32)
+        assert z["baseline_stage0_best_per_generation"].shape == (3300,)
+        assert float(z["baseline_stage0_best_per_generation"].max()) == pytest.approx(
+            stage["final_retime"]["utility_before"]
+        )
+    m = fitness.metrics(best[None], 0.20)
+    assert float(m.utility[0]) == pytest.approx(stage["best_utility"], rel=0.01)
+    assert not bool(m.success[0]) and float(m.goal_distance[0]) > 0.9
 
 
 def test_height_sweep_drops_boxes_outside_the_task_and_may_have_no_band(native_fitness, short_laikago):
