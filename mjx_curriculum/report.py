@@ -451,6 +451,13 @@ def summary_table(result: CurriculumResult) -> str:
             row += f" {('yes' if replay['success'] else 'no') if replay else '-':>6}"
             row += f" {100 * perturbed['success_rate']:>11.0f}" if perturbed else f" {'-':>11}"
         lines.append(row)
+    st = result.stopped  # the stage in flight when a stop ended the run
+    if st is not None:
+        best = "-" if st["best_utility"] is None else f"{st['best_utility']:.2f}"
+        lines.append(
+            f"{st['stage']:>5} {st['env']['box_height']:>9.3f} {best:>10} {'stopped':>7} "
+            f"{st['generation']:>6}  (of {st['generations']}; {st['restarts']} restarts)"
+        )
     inserted = [str(s.index) for s in result.stages if s.planned is None]
     if inserted:
         lines.append(f"  inserted by a split of a failed step: stage {', '.join(inserted)}")
@@ -464,13 +471,6 @@ def summary_table(result: CurriculumResult) -> str:
                 + ("kept" if r["accepted"] else "not kept")
                 + ("" if r["finite"] else "; stopped at a non-finite gradient")
             )
-    st = result.stopped
-    if st is not None:
-        best = "-" if st["best_utility"] is None else f"{st['best_utility']:.2f}"
-        lines.append(
-            f"{st['stage']:>5} {st['env']['box_height']:>9.3f} {best:>10} {'stopped':>7} "
-            f"{st['generation']:>6}  (of {st['generations']}; {st['restarts']} restarts)"
-        )
     status = (
         "solved"
         if result.solved

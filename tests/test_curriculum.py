@@ -537,7 +537,9 @@ def test_stopped_result_holds_the_finished_stages_and_the_stage_in_flight(tiny_t
     assert "best_per_generation" not in metrics["curriculum"]["stopped"]  # the curve is in the npz
     with np.load(tmp_path / "best_knots.npz") as z:
         np.testing.assert_allclose(z["curriculum_stopped_best_per_generation"], st["best_per_generation"])
-    assert "stopped" in report.summary_table(part).splitlines()[-2]
+    row = report.summary_table(part).splitlines()[-2]  # after stage 0's row, before the totals
+    assert row.split()[:5] == ["1", "0.050", f"{st['best_utility']:.2f}", "stopped", "2"], row
+    assert report.summary_table(part).splitlines()[-1].startswith("stopped, failed at stage 0;")
     report.plot_curves(tmp_path / "curves.png", part, None)
     assert (tmp_path / "curves.png").stat().st_size > 0
 
