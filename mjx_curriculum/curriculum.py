@@ -52,7 +52,7 @@ from mjx_curriculum import retime as retime_lib
 from mjx_curriculum import search as search_lib
 from mjx_curriculum import tasks as tasks_lib
 from mjx_curriculum.config import ENV_FIELDS, STRATEGIES, CurriculumConfig, EnvAxis, default_population
-from mjx_curriculum.results import CurriculumResult, Progress, StageResult
+from mjx_curriculum.results import CurriculumResult, Progress, StageResult, env_steps
 from mjx_curriculum.tasks import EnvParams, Task
 
 __all__ = [
@@ -255,7 +255,6 @@ def _run(
     host = search_lib.host
     host.progress = progress
     host.solved = sum(s.success for s in stage_results)
-    env_steps_per_gen = search.population * fitness.options.episodes * task.num_steps * task.n_substeps
     with search_lib.CompileTimer() as timer:
         try:
             while not progress_state["done"]:
@@ -395,10 +394,12 @@ def _run(
         failed_stage=failed,
         wall_time=progress_state["wall_time"] + time.perf_counter() - t0,
         compile_time=progress_state["compile_time"] + timer.seconds,
-        env_steps=int(
-            sum(s.generations for s in stage_results) * env_steps_per_gen
-            + progress_state["retime_rollouts"] * fitness.options.episodes * task.num_steps * task.n_substeps
-            + progress_state["nominal_rollouts"] * task.num_steps * task.n_substeps
+        env_steps=env_steps(
+            progress_state,
+            sum(s.generations for s in stage_results),
+            search.population,
+            fitness.options.episodes,
+            task.num_steps * task.n_substeps,
         ),
     )
 

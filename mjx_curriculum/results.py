@@ -101,6 +101,20 @@ class StageResult:
         return cls(**kwargs)
 
 
+def env_steps(
+    progress: dict[str, Any], generations: int, population: int, episodes: int, rollout_steps: int
+) -> int:
+    """Physics steps a run took: ``generations`` of the population's rollouts (``episodes`` each)
+    and the rollouts beyond them that its progress record counts (retimed starts, scored with the
+    objective's episodes; a failed best's retimings, one episode each)."""
+    rollouts = (
+        generations * population * episodes
+        + progress.get("retime_rollouts", 0) * episodes
+        + progress.get("nominal_rollouts", 0)
+    )
+    return int(rollouts * rollout_steps)
+
+
 @dataclasses.dataclass
 class CurriculumResult:
     """A whole run: the stages done, where it stopped, and its timing."""
@@ -230,11 +244,6 @@ class CurriculumResult:
                 "best_per_generation": best,
             }
             generations += int(progress["generation"])
-        rollouts = (
-            generations * population * episodes
-            + progress.get("retime_rollouts", 0) * episodes
-            + progress.get("nominal_rollouts", 0)
-        )
         return cls(
             run=run,
             task=task,
@@ -246,6 +255,6 @@ class CurriculumResult:
             failed_stage=cls.first_unrecovered_failure(stages),
             wall_time=float(progress["wall_time"]),
             compile_time=float(progress["compile_time"]),
-            env_steps=int(rollouts * rollout_steps),
+            env_steps=env_steps(progress, generations, population, episodes, rollout_steps),
             stopped=stopped,
         )
