@@ -17,7 +17,7 @@ from typing import Any
 
 import orbax.checkpoint as ocp
 
-__all__ = ["CheckpointMismatchError", "Checkpointer", "fingerprint", "read_progress"]
+__all__ = ["CheckpointMismatchError", "Checkpointer", "fingerprint", "read_checkpoint", "read_progress"]
 
 
 class CheckpointMismatchError(ValueError):
@@ -36,6 +36,21 @@ def read_progress(folder: str | Path) -> tuple[int, dict[str, Any]] | None:
     Safe beside the process that writes the folder: nothing is created or cleaned up, and
     a step still being written is not seen. ``None`` where the folder holds no checkpoint.
     """
+    found = _read_latest(folder, carry=False)
+    return None if found is None else found[:2]
+
+
+def read_checkpoint(folder: str | Path) -> tuple[int, dict[str, Any], Any] | None:
+    """The latest checkpoint's step, progress record and search carry in ``folder``, read only.
+
+    The carry comes back as saved, without a template (a pytree of arrays: ``best_x`` is the
+    stage in flight's best member so far, flat). Safe beside the writing process, as
+    :func:`read_progress`; ``None`` where the folder holds no checkpoint.
+    """
+    return _read_latest(folder, carry=True)
+
+
+def _read_latest(folder: str | Path, carry: bool) -> tuple | None:
     folder = Path(folder).absolute()
     if not folder.is_dir():
         return None
@@ -50,8 +65,11 @@ def read_progress(folder: str | Path) -> tuple[int, dict[str, Any]] | None:
         step = manager.latest_step()
         if step is None:
             return None
-        restored = manager.restore(step, args=ocp.args.Composite(progress=ocp.args.JsonRestore()))
-        return step, restored.progress
+        items = {"progress": ocp.args.JsonRestore()}
+        if carry:
+            items["state"] = ocp.args.StandardRestore()  # no template: the saved tree as it is
+        restored = manager.restore(step, args=ocp.args.Composite(**items))
+        return (step, restored.progress, restored.state) if carry else (step, restored.progress)
     finally:
         manager.close()
 

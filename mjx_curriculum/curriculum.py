@@ -555,7 +555,8 @@ def stopped_result(
 
     For the outputs of a run that a stop (:func:`request_stop`, Ctrl-C) ended early: its finished
     stages, and in ``stopped`` the stage in flight (:meth:`CurriculumResult.from_progress`). Reads
-    only. ``None`` where the folder holds no checkpoint.
+    only. ``None`` where the folder holds no checkpoint. ``stopped["best_knots"]``, ``(N,
+    action_dim)``, is the stage in flight's best member so far, read from the checkpoint's carry.
 
     Args:
       task, config: the run's (a resumed run's saved configuration).
@@ -566,14 +567,15 @@ def stopped_result(
     if run not in ("curriculum", "baseline"):
         raise ValueError(f"run must be 'curriculum' or 'baseline', got {run!r}")
     task = tasks_lib.get(task) if isinstance(task, str) else task
-    found = ckpt_lib.read_progress(checkpoint_dir)
+    found = ckpt_lib.read_checkpoint(checkpoint_dir)
     if found is None:
         return None
+    _, progress, carry = found
     planned = len(config.stage_envs(task))
     shape = (config.num_points, task.action_dim)
     start = None if initial_knots is None else _initial_knots(initial_knots, shape)
-    return CurriculumResult.from_progress(
-        found[1],
+    result = CurriculumResult.from_progress(
+        progress,
         run=run,
         task=task.name,
         backend=fitness_lib.default_backend() if config.backend == "auto" else config.backend,
@@ -584,6 +586,11 @@ def stopped_result(
         rollout_steps=task.num_steps * task.n_substeps,
         episodes=config.fitness_options.episodes,
     )
+    if result.stopped is not None and "best_x" in carry:
+        # The stage in flight's best member so far (its start until a generation beats it).
+        best = np.asarray(carry["best_x"], np.float32).reshape(shape)
+        result.stopped["best_knots"] = best
+    return result
 
 
 def run_baseline(

@@ -20,6 +20,8 @@ _ARRAYS = (
     "mean_per_generation",
     "sigma_per_generation",
 )
+# A stopped run's stage-in-flight fields that go to best_knots.npz, not metrics.json.
+_STOPPED_ARRAYS = ("best_per_generation", "best_knots")
 # Fields whose name in metrics.json carries its unit.
 _JSON_NAMES = {"wall_time": "wall_time_s", "body_contact_time": "body_contact_time_s"}
 
@@ -177,7 +179,7 @@ class CurriculumResult:
             "stages": [s.summary() for s in self.stages],
             "stopped": None
             if self.stopped is None
-            else {k: v for k, v in self.stopped.items() if k != "best_per_generation"},
+            else {k: v for k, v in self.stopped.items() if k not in _STOPPED_ARRAYS},
         }
 
     def arrays(self) -> dict[str, np.ndarray]:
@@ -191,6 +193,8 @@ class CurriculumResult:
             out[f"stage{s.index}_sigma_per_generation"] = s.sigma_per_generation
         if self.stopped is not None:
             out["stopped_best_per_generation"] = np.asarray(self.stopped["best_per_generation"], np.float32)
+            if self.stopped.get("best_knots") is not None:
+                out["stopped_best_knots"] = np.asarray(self.stopped["best_knots"], np.float32)
         return out
 
     @classmethod
@@ -213,7 +217,8 @@ class CurriculumResult:
         A run stopped before its end keeps its finished stages and, in ``stopped``, the stage in
         flight: ``stage``, ``env``, ``planned``, ``generation`` (run by the last save),
         ``generations`` (the stage's budget), ``best_utility`` (its best so far, counting its start),
-        ``initial_utility``, ``restarts`` and ``best_per_generation``.
+        ``initial_utility``, ``restarts`` and ``best_per_generation`` (:func:`mjx_curriculum.stopped_result`
+        adds ``best_knots`` from the checkpoint's carry).
 
         Args:
           progress: the progress record.

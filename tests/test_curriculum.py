@@ -528,15 +528,23 @@ def test_stopped_result_holds_the_finished_stages_and_the_stage_in_flight(tiny_t
     assert st["env"]["box_height"] == 0.05 and st["planned"] == 1
     assert st["best_per_generation"] == pytest.approx([p.best_utility for p in seen if p.stage == 1])
     assert st["best_utility"] == max(st["initial_utility"], *st["best_per_generation"])
+    # The stage in flight's best member, from the checkpoint's carry, scores that best on its box
+    # (a generation's member: it beats the stage's start).
+    assert st["best_utility"] > st["initial_utility"]
+    fitness = mc.make_fitness(tiny_task, 20, "native")
+    assert st["best_knots"].shape == (20, 6)
+    assert float(fitness(st["best_knots"][None], 0.05)[0]) == pytest.approx(st["best_utility"], abs=1e-4)
     assert part.env_steps == (4 + 2) * 8 * tiny_task.num_steps * tiny_task.n_substeps
     assert not part.solved and part.planned_stages == 3
     report.write_metrics(tmp_path, tiny_task.name, "cpu", part, None, stopped=True)
     metrics = json.loads((tmp_path / "metrics.json").read_text())
     jsonschema.validate(metrics, report.METRICS_SCHEMA)
     assert metrics["stopped"] and metrics["curriculum"]["stopped"]["generation"] == 2
-    assert "best_per_generation" not in metrics["curriculum"]["stopped"]  # the curve is in the npz
+    # The curve and the knots are in the npz.
+    assert not {"best_per_generation", "best_knots"} & set(metrics["curriculum"]["stopped"])
     with np.load(tmp_path / "best_knots.npz") as z:
         np.testing.assert_allclose(z["curriculum_stopped_best_per_generation"], st["best_per_generation"])
+        np.testing.assert_array_equal(z["curriculum_stopped_best_knots"], st["best_knots"])
     row = report.summary_table(part).splitlines()[-2]  # after stage 0's row, before the totals
     assert row.split()[:5] == ["1", "0.050", f"{st['best_utility']:.2f}", "stopped", "2"], row
     assert report.summary_table(part).splitlines()[-1].startswith("stopped, failed at stage 0;")

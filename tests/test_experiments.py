@@ -486,7 +486,10 @@ def test_signal_keeps_the_checkpoint_and_resumes(tmp_path):
     assert metrics["stopped"] and metrics["baseline"] is None
     assert metrics["curriculum"]["stages"] == []
     assert metrics["curriculum"]["stopped"]["generation"] == generation
-    assert (out / "curves.png").is_file() and (out / "best_knots.npz").is_file()
+    assert (out / "curves.png").is_file()
+    with np.load(out / "best_knots.npz") as z:
+        assert z["curriculum_stopped_best_knots"].shape == (20, 6)
+        assert len(z["curriculum_stopped_best_per_generation"]) == generation
     assert "wrote metrics.json, best_knots.npz, curves.png (to the last checkpoint)" in err
     assert _cli.main("laikago_jump", "t", ["--out", str(out), "--resume"]) == 0
     metrics = json.loads((out / "metrics.json").read_text())
