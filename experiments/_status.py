@@ -2,7 +2,8 @@
 
 Reads only (the run may still be writing the folder) and runs nothing: for the
 curriculum and the baseline, the stages finished, the stage in flight, its
-generation, its best utility so far, its restarts and the time spent.
+generation, its best utility so far, its restarts, the time spent and, at the
+run's pace so far, how long the stage's remaining budget takes at most.
 """
 
 from __future__ import annotations
@@ -56,7 +57,24 @@ def _run_lines(name: str, progress: dict, generations: int) -> list[str]:
         f"  now {where}: generation {gen} of {generations}, best so far {best:.3f} "
         f"(start {progress['initial_utility']:.3f})" + ("" if restarts is None else f", {restarts} restarts")
     )
+    run_gens = sum(int(s["generations"]) for s in finished) + gen
+    left = generations - gen
+    if run_gens > 0 and left > 0:
+        # The run's own pace so far (compile excluded); a stage that ends once solved may end sooner.
+        pace = max(progress["wall_time"] - progress["compile_time"], 0.0) / run_gens
+        lines.append(
+            f"  at {pace:.3g} s a generation so far, the stage's other {left} generations "
+            f"take at most {_duration(pace * left)}"
+        )
     return lines
+
+
+def _duration(seconds: float) -> str:
+    if seconds < 120:
+        return f"{seconds:.0f} s"
+    if seconds < 7200:
+        return f"{seconds / 60:.0f} min"
+    return f"{seconds / 3600:.1f} h"
 
 
 def status_lines(out: Path, stage_generations: int, baseline_generations: int, skip=()) -> list[str]:

@@ -325,7 +325,13 @@ def test_restart_on_stagnation(tiny_task, tmp_path):
     _, progress = mc.checkpoint.read_progress(tmp_path / "b")
     assert progress["restarts"] == baseline.stages[0].restarts > 0
     in_flight = dict(progress, done=False, stage=0, generation=6)
-    assert _run_lines("baseline", in_flight, 8)[-1].endswith(f", {progress['restarts']} restarts")
+    assert _run_lines("baseline", in_flight, 8)[-2].endswith(f", {progress['restarts']} restarts")
+    # And the stage's remaining budget at the run's pace so far: 6 generations in 12 s after compile.
+    paced = dict(in_flight, stages=[], wall_time=13.0, compile_time=1.0)
+    assert _run_lines("baseline", paced, 8)[-1] == (
+        "  at 2 s a generation so far, the stage's other 2 generations take at most 4 s"
+    )
+    assert "a generation so far" not in _run_lines("baseline", dict(paced, generation=8), 8)[-1]
     # Without it, no restarts (and the tiny run above with the default matches earlier behaviour).
     plain = mc.run_curriculum(tiny_task, mc.CurriculumConfig(**dict(TINY, heights=(0.0,), generations=8)))
     assert plain.stages[0].restarts == 0
