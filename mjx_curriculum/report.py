@@ -328,7 +328,7 @@ def plot_curves(
     fig, ax = plt.subplots(figsize=(8, 4.5))
     at_start = False  # a stage solved by its start (no generation) was drawn
     if curriculum is not None:
-        start, last_label = 0, None
+        start = 0
         refined = False
         total = max(1, sum(len(st.best_per_generation) for st in _drawn_stages(curriculum)))
         if baseline is not None:
@@ -346,22 +346,19 @@ def plot_curves(
                 ax.plot(gens[-1] if len(gens) else start + 0.5, r["utility_after"], "^", color=color, ms=6)
                 refined = True
             ax.axvline(start + 0.5, color="0.8", lw=0.8, zorder=0)
-            # Vertical labels above the axes, skipped where a stage starts too close to the last
-            # labelled one: a stage of a few generations is a few pixels wide.
-            if last_label is None or start - last_label >= 0.02 * total:
-                ax.text(
-                    start + 1,
-                    1.01,
-                    _height_label(s.env["box_height"]),
-                    transform=ax.get_xaxis_transform(),
-                    rotation=90,
-                    fontsize=7,
-                    color="0.3",
-                    ha="center",
-                    va="bottom",
-                )
-                last_label = start
             start += len(s.best_per_generation)
+        for x, text in _stage_labels(_drawn_stages(curriculum), total):
+            ax.text(
+                x + 1,
+                1.01,
+                text,
+                transform=ax.get_xaxis_transform(),
+                rotation=90,
+                fontsize=7,
+                color="0.3",
+                ha="center",
+                va="bottom",
+            )
         ax.set_xlim(0, total + 1)  # room for the labels when few generations (or none) ran
         # Legend entries for the colours drawn only.
         if any(s.success for s in curriculum.stages):
@@ -485,6 +482,26 @@ def summary_table(result: CurriculumResult) -> str:
         f"{result.env_steps / max(result.wall_time, 1e-9):.3g} env-steps/s"
     )
     return "\n".join(lines)
+
+
+def _stage_labels(stages, total: int) -> list[tuple[int, str]]:
+    """Where the curves' box-height labels go: ``(first generation, text)`` per label.
+
+    A stage that starts within 1.5 % of the axis after the last label (about a label's width) gets
+    none: a stage of a few generations is a few pixels wide. Unless it is itself wide: then the
+    last label names both boxes ("0.15, 0.20"), so the wide stage after one solved by its start
+    (no generation, the same start) is named too.
+    """
+    labels: list[list] = []
+    start = 0
+    for s in stages:
+        text, width = _height_label(s.env["box_height"]), len(s.best_per_generation)
+        if not labels or start - labels[-1][0] >= 0.015 * total:
+            labels.append([start, text])
+        elif width >= 0.015 * total:
+            labels[-1][1] += f", {text}"
+        start += width
+    return [(x, t) for x, t in labels]
 
 
 def _height_label(height: float) -> str:

@@ -547,6 +547,35 @@ def test_plot_labels_keep_the_millimetres_of_a_box_height():
     ]
 
 
+def test_plot_labels_name_the_wide_stage_after_one_solved_by_its_start():
+    from types import SimpleNamespace
+
+    from mjx_curriculum.report import _stage_labels
+
+    def stage(height, generations):
+        return SimpleNamespace(env={"box_height": height}, best_per_generation=np.zeros(generations))
+
+    # 0.15 m solved by its start (no generation) at 750, then 1000 generations of 0.20 m from 750;
+    # 0.25 m ran 5 generations: 0.30 m, wide, starts too close for a label of its own and shares it.
+    stages = [stage(0.0, 160), stage(0.05, 100), stage(0.1, 490), stage(0.15, 0), stage(0.2, 1000)]
+    stages += [stage(0.25, 5), stage(0.3, 1000)]
+    assert _stage_labels(stages, 2755) == [
+        (0, "0.00"),
+        (160, "0.05"),
+        (260, "0.10"),
+        (750, "0.15, 0.20"),
+        (1750, "0.25, 0.30"),
+    ]
+    # A narrow stage close to the last label gets none.
+    assert _stage_labels([stage(0.0, 1000), stage(0.05, 3), stage(0.1, 4)], 1007) == [
+        (0, "0.00"),
+        (1000, "0.05"),
+    ]
+    # 1.5 % of the axis apart is room for two labels.
+    assert _stage_labels([stage(0.0, 15), stage(0.05, 985)], 1000) == [(0, "0.00"), (15, "0.05")]
+    assert _stage_labels([stage(0.0, 14), stage(0.05, 986)], 1000) == [(0, "0.00, 0.05")]
+
+
 def test_a_native_run_keeps_jax_on_the_cpu(run_folder, tmp_path, monkeypatch):
     parser = _cli.build_parser("laikago_jump", "test")
     # Restored after the test whatever the function sets: setenv records the original state.
