@@ -446,6 +446,56 @@ def test_direct_search_at_population_256_on_the_020m_box_is_as_recorded(laikago)
     assert not bool(m.success[0]) and float(m.goal_distance[0]) > 0.9
 
 
+def test_the_paper_regime_seed1_curriculum_is_as_recorded(laikago):
+    # The Laikago in the paper's regime, seed 1 (docs/RESULTS.md): population 18, K = 1000, 9 stages,
+    # the fast preset's utility with restarts from the stage's start. It solved flat ground to 0.15 m
+    # (0.15 m by its retimed start), then failed every box from 0.20 m; each stage's best gives, on
+    # its own box, the recorded outcome, and no failed best ends near the goal.
+    _, fitness = _fast_preset_fitness(laikago)
+    name = "laikago_cpu_native_paper_regime_seed1_curriculum"
+    record = _result_json(f"{name}_metrics.json")
+    jsonschema.validate(record, report.METRICS_SCHEMA)
+    config = _result_json(f"{name}_config.json")["config"]
+    assert (config["population"], config["generations"], config["stages"], config["seed"]) == (18, 1000, 9, 1)
+    assert config["restart_from"] == "start" and not config["retime_failed"] and config["split_failed"] == 0
+    from experiments.presets import PRESETS
+
+    fast = PRESETS["fast"]["fitness"][laikago.name]
+    assert {k: config["fitness_options"][k] for k in fast} == fast  # the options that scored it here
+    cur = record["curriculum"]
+    assert (cur["population"], cur["planned_stages"], cur["failed_stage"], cur["solved"]) == (18, 9, 4, False)
+    stages = cur["stages"]
+    assert [s["env"]["box_height"] for s in stages] == pytest.approx([0.05 * i for i in range(9)])
+    assert [s["success"] for s in stages] == [True] * 4 + [False] * 5
+    assert stages[3]["generations"] == 0  # solved by its retimed start
+    assert cur["env_steps"] == (sum(s["generations"] for s in stages) * 18 + 8 * 161) * 2000
+    failed = _assert_stages_as_recorded(fitness, name, stages)
+    assert all(float(m.goal_distance[0]) > 0.5 for m in failed.values())
+
+
+def test_the_paper_regime_seed1_baseline_is_as_recorded(laikago):
+    # Its baseline: direct CMA-ES on the 0.40 m box for the curriculum's 9 x 1000 generations, the
+    # same configuration and seed, not solved; its best, re-scored, stands in front of the box.
+    _, fitness = _fast_preset_fitness(laikago)
+    name = "laikago_cpu_native_paper_regime_seed1_baseline"
+    record = _result_json(f"{name}_metrics.json")
+    jsonschema.validate(record, report.METRICS_SCHEMA)
+    config = _result_json(f"{name}_config.json")
+    curriculum = _result_json("laikago_cpu_native_paper_regime_seed1_curriculum_config.json")
+    assert config["config"] == curriculum["config"] and config["skip_curriculum"]
+    base = record["baseline"]
+    assert record["curriculum"] is None and (base["population"], base["solved"]) == (18, False)
+    (stage,) = base["stages"]
+    assert stage["env"]["box_height"] == 0.4 and stage["generations"] == 9000 and stage["restarts"] > 0
+    assert base["env_steps"] == 9000 * 18 * 2000 and not stage["check"]["replay"]["success"]
+    with np.load(RESULTS / f"{name}_knots.npz") as z:
+        best = z["baseline_stage0_best_knots"].astype(np.float32)
+        assert float(z["baseline_stage0_best_per_generation"].max()) == pytest.approx(stage["best_utility"])
+    m = fitness.metrics(best[None], 0.40)
+    assert float(m.utility[0]) == pytest.approx(stage["best_utility"], rel=0.01)
+    assert not bool(m.success[0]) and float(m.goal_distance[0]) > 1.0 and float(m.max_height[0]) < 0.6
+
+
 def test_height_sweep_drops_boxes_outside_the_task_and_may_have_no_band(native_fitness, short_laikago):
     native_fitness, _ = native_fitness
     home = np.zeros(native_fitness.knot_shape, np.float32)  # the home pose held: never a success
