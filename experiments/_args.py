@@ -253,6 +253,7 @@ def build_parser(task_name: str, description: str) -> argparse.ArgumentParser:
         "--status",
         action="store_true",
         help="print what --out's checkpoints say (stages finished, the stage in flight, its generation and "
-        "best utility, time spent, the most its remaining budget takes at the run's pace) and exit; reads only, so it is safe beside the running process",
+        "best utility, time spent, the most its remaining budget takes at the run's pace) and exit; "
+        "reads only, so it is safe beside the running process",
     )
     return p
