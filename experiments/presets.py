@@ -55,6 +55,8 @@ PRESETS = {
         # box height, and steps of 25 mm above 0.25 m solved the 0.275 to 0.40 m boxes where steps
         # of 50 mm had failed (docs/RESULTS.md). Two runs of all of it from flat ground: 0.25, 0.10 m not;
         # the seed that stopped at 0.10 m, with a failed step split (0.075 m inserted), solved 0.10 m.
+        # Seed 2's splits below a failed 0.30 m (6, 3 and 1.6 mm steps) each spent 300 generations and
+        # solved nothing; every split that helped inserted a step of at least 12.5 mm.
         # A task's own population / generation split beats the backend's.
         "task": {
             "laikago_jump": {
@@ -65,6 +67,7 @@ PRESETS = {
                 "restart_tol": 1.0,
                 "max_body_contact": 0.1,
                 "split_failed": 6,
+                "split_min_step": 0.0125,
                 "heights": (0.0, 0.05, 0.10, 0.15, 0.20, 0.25, 0.275, 0.30, 0.325, 0.35, 0.375, 0.40),
                 "native": {"generations": 300, "population": 256},
                 "mjx": {"generations": 300},

@@ -248,6 +248,8 @@ def test_fast_preset_laikago_stage_starts_restarts_and_contact_limit():
         config = _cli.resolve_config(parse(["--backend", backend]), laikago, mc)
         assert (config.retime, config.retime_failed, config.restart_patience) == (5, True, 50)
         assert (config.restart_from, config.restart_tol) == ("start", 1.0)
+        # Six splits of a failed step, none into a step below 12.5 mm.
+        assert (config.split_failed, config.split_min_step) == (6, 0.0125)
         fo = config.fitness_options
         assert (fo.speed_penalty, fo.contact_penalty) == (10.0, 10.0)
         # 50 mm steps up to 0.25 m, then 25 mm: twelve stages, the baseline on the last box.
@@ -269,7 +271,8 @@ def test_fast_preset_laikago_stage_starts_restarts_and_contact_limit():
     assert plain.split_failed == 0
     assert _cli.resolve_config(parse(["--split-failed", "3"]), laikago, mc).split_failed == 3
     assert plain.split_min_step == 0.0
-    assert _cli.resolve_config(parse(["--split-min-step", "0.0125"]), laikago, mc).split_min_step == 0.0125
+    assert _cli.resolve_config(parse(["--split-min-step", "0.025"]), laikago, mc).split_min_step == 0.025
+    assert _cli.resolve_config(parse(["--split-min-step", "0"]), laikago, mc).split_min_step == 0.0
     # 0 switches the preset's stage-start retiming and restarts off.
     off = _cli.resolve_config(parse(["--retime", "0", "--restart-patience", "0"]), laikago, mc)
     assert (off.retime, off.restart_patience) == (0, None)
