@@ -487,21 +487,20 @@ def summary_table(result: CurriculumResult) -> str:
 def _stage_labels(stages, total: int) -> list[tuple[int, str]]:
     """Where the curves' box-height labels go: ``(first generation, text)`` per label.
 
-    A stage that starts within 1.5 % of the axis after the last label (about a label's width) gets
-    none: a stage of a few generations is a few pixels wide. Unless it is itself wide: then the
-    last label names both boxes ("0.15, 0.20"), so the wide stage after one solved by its start
-    (no generation, the same start) is named too.
+    A stage that starts within 1.5 % of the axis after the last label (about a label's width; a
+    stage of a few generations is a few pixels wide) shares that label, which names its stages'
+    boxes: one ("0.10"), two ("0.15, 0.20") or the first and last of three or more ("0.10 … 0.20").
     """
-    labels: list[list] = []
+    groups: list[tuple[int, list[str]]] = []
     start = 0
     for s in stages:
-        text, width = _height_label(s.env["box_height"]), len(s.best_per_generation)
-        if not labels or start - labels[-1][0] >= 0.015 * total:
-            labels.append([start, text])
-        elif width >= 0.015 * total:
-            labels[-1][1] += f", {text}"
-        start += width
-    return [(x, t) for x, t in labels]
+        text = _height_label(s.env["box_height"])
+        if not groups or start - groups[-1][0] >= 0.015 * total:
+            groups.append((start, [text]))
+        else:
+            groups[-1][1].append(text)
+        start += len(s.best_per_generation)
+    return [(x, ", ".join(t) if len(t) <= 2 else f"{t[0]} … {t[-1]}") for x, t in groups]
 
 
 def _height_label(height: float) -> str:

@@ -310,7 +310,8 @@ def test_the_split_run_from_flat_ground_is_as_recorded(laikago):
 
 
 def _assert_stages_as_recorded(fitness, name, stages):
-    """Each stage's best in ``{name}_knots.npz`` gives, on its own box, the recorded outcome.
+    """Each stage's best in ``{name}_knots.npz`` gives, on its own box, the recorded outcome (and a
+    success its recorded utility and time of the trunk on the box).
 
     Returns the failed stages' metrics by stage index, for the caller's own checks.
     """
@@ -321,7 +322,8 @@ def _assert_stages_as_recorded(fitness, name, stages):
         assert bool(m.success[0]) == stage["success"], stage["index"]
         if stage["success"]:  # a failed best's end is chaotic across CPUs (above); a success settles
             assert float(m.utility[0]) == pytest.approx(stage["best_utility"], rel=0.01)
-            assert float(m.body_contact_time[0]) == 0.0
+            # The trunk's time on the box, in 2 ms control steps: the recorded one (0 in most runs).
+            assert float(m.body_contact_time[0]) == pytest.approx(stage["body_contact_time_s"], abs=1e-3)
         else:
             failed[stage["index"]] = m
     return failed
@@ -446,18 +448,27 @@ def test_direct_search_at_population_256_on_the_020m_box_is_as_recorded(laikago)
     assert not bool(m.success[0]) and float(m.goal_distance[0]) > 0.9
 
 
-def test_the_paper_regime_seed1_curriculum_is_as_recorded(laikago):
-    # The Laikago in the paper's regime, seed 1 (docs/RESULTS.md): population 18, K = 1000, 9 stages,
-    # the fast preset's utility with restarts from the stage's start. It solved flat ground to 0.15 m
-    # (0.15 m by its retimed start), then failed every box from 0.20 m; each stage's best gives, on
-    # its own box, the recorded outcome, and no failed best ends near the goal.
+@pytest.mark.parametrize("seed, by_its_start, far", [(1, 3, (4, 5, 6, 7, 8)), (2, 2, (5, 6, 7, 8))])
+def test_the_paper_regime_seed_curriculum_is_as_recorded(laikago, seed, by_its_start, far):
+    # The Laikago in the paper's regime, seeds 1 and 2 (docs/RESULTS.md): population 18, K = 1000,
+    # 9 stages, the fast preset's utility with restarts from the stage's start, seed 0's configuration
+    # otherwise. Each solved flat ground to 0.15 m (one stage by its retimed start), then failed every
+    # box from 0.20 m; each stage's best gives, on its own box, the recorded outcome, and the failed
+    # bests in ``far`` end far from the goal (seed 2's failed 0.20 m best ends near it, tilted).
     _, fitness = _fast_preset_fitness(laikago)
-    name = "laikago_cpu_native_paper_regime_seed1_curriculum"
+    name = f"laikago_cpu_native_paper_regime_seed{seed}_curriculum"
     record = _result_json(f"{name}_metrics.json")
     jsonschema.validate(record, report.METRICS_SCHEMA)
     config = _result_json(f"{name}_config.json")["config"]
-    assert (config["population"], config["generations"], config["stages"], config["seed"]) == (18, 1000, 9, 1)
+    assert (config["population"], config["generations"], config["stages"], config["seed"]) == (
+        18,
+        1000,
+        9,
+        seed,
+    )
     assert config["restart_from"] == "start" and not config["retime_failed"] and config["split_failed"] == 0
+    seed1 = _result_json("laikago_cpu_native_paper_regime_seed1_curriculum_config.json")["config"]
+    assert {**config, "seed": 1} == seed1  # one configuration, two seeds
     from experiments.presets import PRESETS
 
     fast = PRESETS["fast"]["fitness"][laikago.name]
@@ -467,21 +478,23 @@ def test_the_paper_regime_seed1_curriculum_is_as_recorded(laikago):
     stages = cur["stages"]
     assert [s["env"]["box_height"] for s in stages] == pytest.approx([0.05 * i for i in range(9)])
     assert [s["success"] for s in stages] == [True] * 4 + [False] * 5
-    assert stages[3]["generations"] == 0  # solved by its retimed start
+    assert stages[by_its_start]["generations"] == 0  # solved by its retimed start
     assert cur["env_steps"] == (sum(s["generations"] for s in stages) * 18 + 8 * 161) * 2000
     failed = _assert_stages_as_recorded(fitness, name, stages)
-    assert all(float(m.goal_distance[0]) > 0.5 for m in failed.values())
+    assert all(float(failed[i].goal_distance[0]) > 0.5 for i in far)
 
 
-def test_the_paper_regime_seed1_baseline_is_as_recorded(laikago):
+@pytest.mark.parametrize("seed", [1, 2])
+def test_the_paper_regime_seed_baseline_is_as_recorded(laikago, seed):
     # Its baseline: direct CMA-ES on the 0.40 m box for the curriculum's 9 x 1000 generations, the
-    # same configuration and seed, not solved; its best, re-scored, stands in front of the box.
+    # same configuration and seed, not solved; its best, re-scored, stands in front of the box (seed
+    # 1) or lies on it, the trunk on the box top (seed 2).
     _, fitness = _fast_preset_fitness(laikago)
-    name = "laikago_cpu_native_paper_regime_seed1_baseline"
+    name = f"laikago_cpu_native_paper_regime_seed{seed}_baseline"
     record = _result_json(f"{name}_metrics.json")
     jsonschema.validate(record, report.METRICS_SCHEMA)
     config = _result_json(f"{name}_config.json")
-    curriculum = _result_json("laikago_cpu_native_paper_regime_seed1_curriculum_config.json")
+    curriculum = _result_json(f"laikago_cpu_native_paper_regime_seed{seed}_curriculum_config.json")
     assert config["config"] == curriculum["config"] and config["skip_curriculum"]
     base = record["baseline"]
     assert record["curriculum"] is None and (base["population"], base["solved"]) == (18, False)
@@ -493,7 +506,12 @@ def test_the_paper_regime_seed1_baseline_is_as_recorded(laikago):
         assert float(z["baseline_stage0_best_per_generation"].max()) == pytest.approx(stage["best_utility"])
     m = fitness.metrics(best[None], 0.40)
     assert float(m.utility[0]) == pytest.approx(stage["best_utility"], rel=0.01)
-    assert not bool(m.success[0]) and float(m.goal_distance[0]) > 1.0 and float(m.max_height[0]) < 0.6
+    assert not bool(m.success[0])
+    if seed == 1:
+        assert float(m.goal_distance[0]) > 1.0 and float(m.max_height[0]) < 0.6
+    else:
+        assert float(m.goal_distance[0]) > 0.6 and float(m.max_height[0]) > 0.8
+        assert float(m.body_contact_time[0]) > 1.0
 
 
 def test_height_sweep_drops_boxes_outside_the_task_and_may_have_no_band(native_fitness, short_laikago):

@@ -550,7 +550,7 @@ def test_plot_labels_keep_the_millimetres_of_a_box_height():
     ]
 
 
-def test_plot_labels_name_the_wide_stage_after_one_solved_by_its_start():
+def test_plot_labels_name_every_stage_even_those_a_few_generations_wide():
     from types import SimpleNamespace
 
     from mjx_curriculum.report import _stage_labels
@@ -569,11 +569,14 @@ def test_plot_labels_name_the_wide_stage_after_one_solved_by_its_start():
         (750, "0.15, 0.20"),
         (1750, "0.25, 0.30"),
     ]
-    # A narrow stage close to the last label gets none.
+    # A narrow stage close to the last label shares it too.
     assert _stage_labels([stage(0.0, 1000), stage(0.05, 3), stage(0.1, 4)], 1007) == [
         (0, "0.00"),
-        (1000, "0.05"),
+        (1000, "0.05, 0.10"),
     ]
+    # Three or more stages in one label: the first box and the last (a 9000-generation axis).
+    stages = [stage(0.0, 120), stage(0.05, 90), stage(0.1, 0), stage(0.15, 10), stage(0.2, 1000)]
+    assert _stage_labels(stages, 9000) == [(0, "0.00, 0.05"), (210, "0.10 … 0.20")]
     # 1.5 % of the axis apart is room for two labels.
     assert _stage_labels([stage(0.0, 15), stage(0.05, 985)], 1000) == [(0, "0.00"), (15, "0.05")]
     assert _stage_labels([stage(0.0, 14), stage(0.05, 986)], 1000) == [(0, "0.00, 0.05")]
