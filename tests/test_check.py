@@ -460,15 +460,11 @@ def test_the_paper_regime_seed_curriculum_is_as_recorded(laikago, seed, by_its_s
     record = _result_json(f"{name}_metrics.json")
     jsonschema.validate(record, report.METRICS_SCHEMA)
     config = _result_json(f"{name}_config.json")["config"]
-    assert (config["population"], config["generations"], config["stages"], config["seed"]) == (
-        18,
-        1000,
-        9,
-        seed,
-    )
+    assert config["seed"] == seed
+    assert (config["population"], config["generations"], config["stages"]) == (18, 1000, 9)
     assert config["restart_from"] == "start" and not config["retime_failed"] and config["split_failed"] == 0
     seed1 = _result_json("laikago_cpu_native_paper_regime_seed1_curriculum_config.json")["config"]
-    assert {**config, "seed": 1} == seed1  # one configuration, two seeds
+    assert {**config, "seed": 1} == seed1  # one configuration for every seed
     from experiments.presets import PRESETS
 
     fast = PRESETS["fast"]["fitness"][laikago.name]
