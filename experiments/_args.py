@@ -34,10 +34,10 @@ def build_parser(task_name: str, description: str) -> argparse.ArgumentParser:
         default="fast",
         help="paper, fast (default) or quick; flags below override it. fast also sets sigma 0.1 and "
         "options per task (Laikago: orientation 2, joints 0.25, final +10, settle +20, tilt penalty "
-        "100, speed penalty 10, contact penalty 10, max body contact 0.1 s, retime 5 (a failed best too), restart "
-        "patience 50 from the stage's start with a rise tolerance of 1, up to 6 splits of a failed step (none below 12.5 mm), 12 stages in 50 then 25 mm "
-        "steps, 300 generations, native population 256; cheetah: settle +20); paper and quick keep "
-        "the paper's utility",
+        "100, speed penalty 10, contact penalty 10, max body contact 0.1 s, retime 5 (a failed best "
+        "too), restart patience 50 from the stage's start with a rise tolerance of 1, up to 6 splits "
+        "of a failed step (none below 12.5 mm), 12 stages in 50 then 25 mm steps, 300 generations, "
+        "native population 256; cheetah: settle +20); paper and quick keep the paper's utility",
     )
     p.add_argument(
         "--stages",
