@@ -542,20 +542,37 @@ def test_height_sweep_rejects_bad_input(native_fitness, knots, height, offsets, 
         mc.height_sweep(native_fitness, knots, height, offsets)
 
 
-def test_the_cheetah_curricula_at_population_512_are_as_recorded(cheetah):
-    # Three seeds of the cheetah's fast options at population 512 (docs/RESULTS.md), each solving
-    # every stage to 0.60 m: each run's 0.60 m best, scored again here, succeeds with its recorded
-    # utility, and the success table counts 3 of 3.
-    record = _result_json("time_to_solve_cheetah_cpu_native_fast_512x150_3seeds.json")
-    assert sorted(r["seed"] for r in record["rows"]) == [0, 1, 2]
+@pytest.mark.parametrize("population, solved", [(512, [0, 1, 2]), (1024, [0, 1])])
+def test_the_cheetah_curricula_at_large_populations_are_as_recorded(cheetah, population, solved):
+    # Three seeds of the cheetah's fast options at populations 512 and 1024 (docs/RESULTS.md): each
+    # run's last best, scored again here, has its recorded utility and succeeds exactly where the
+    # record says the run solved 0.60 m (at 1024, seed 2 stopped at 0.50 m: at the goal, too fast),
+    # and the success table counts what the rows say.
+    record = _result_json(f"time_to_solve_cheetah_cpu_native_fast_{population}x150_3seeds.json")
+    rows = sorted(record["rows"], key=lambda r: r["seed"])
+    assert [r["seed"] for r in rows] == [0, 1, 2]
+    assert [r["seed"] for r in rows if r["solved"]] == solved
     assert record["success"] == [
-        {**record["success"][0], "run": "curriculum", "population": 512, "seeds": 3, "solved": 3}
+        {
+            **record["success"][0],
+            "run": "curriculum",
+            "population": population,
+            "seeds": 3,
+            "solved": len(solved),
+        }
     ]
-    options = mc.CurriculumConfig.from_dict(record["rows"][0]["config"]).fitness_options
+    options = mc.CurriculumConfig.from_dict(rows[0]["config"]).fitness_options
     fitness = mc.make_fitness(cheetah, 20, "native", options=options)
-    for row in record["rows"]:
-        assert row["population"] == 512 and row["solved"] and row["completed_stages"] == 13
-        assert [s["env"]["box_height"] for s in row["stages"]][-1] == pytest.approx(0.6)
-        m = fitness.metrics(np.asarray(row["best_knots"], np.float32)[None], 0.6)
-        assert bool(m.success[0]), row["seed"]
+    for row in rows:
+        assert row["population"] == population == row["config"]["population"]
+        last = row["stages"][-1]
+        assert last["success"] == row["solved"]
+        assert (
+            len(row["stages"])
+            == row["completed_stages"]
+            == (13 if row["solved"] else row["failed_stage"] + 1)
+        )
+        m = fitness.metrics(np.asarray(row["best_knots"], np.float32)[None], last["env"]["box_height"])
+        assert bool(m.success[0]) == row["solved"], row["seed"]
         assert float(m.utility[0]) == pytest.approx(row["final_utility"], rel=0.01)
+        assert row["solved"] == (last["env"]["box_height"] == pytest.approx(0.6))
