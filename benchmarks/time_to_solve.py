@@ -24,6 +24,7 @@ import argparse
 import json
 import os
 import shlex
+import statistics
 import sys
 import time
 from pathlib import Path
@@ -71,7 +72,7 @@ def success_table(rows: list[dict]) -> list[dict]:
         for pop in sorted({r["population"] for r in rows if r["run"] == run}):
             these = [r for r in rows if r["run"] == run and r["population"] == pop]
             solved = [r for r in these if r["solved"]]
-            times = sorted(r["wall_time_s"] for r in solved)
+            times = [r["wall_time_s"] for r in solved]
             table.append(
                 {
                     "run": run,
@@ -79,7 +80,7 @@ def success_table(rows: list[dict]) -> list[dict]:
                     "seeds": len(these),
                     "solved": len(solved),
                     "success_rate": len(solved) / len(these),
-                    "median_solved_wall_s": times[len(times) // 2] if times else None,
+                    "median_solved_wall_s": statistics.median(times) if times else None,
                 }
             )
     return table

@@ -145,6 +145,40 @@ def test_time_to_solve_bad_input_is_one_line_and_exit_2(tmp_path, capsys):
     assert not out.exists()
 
 
+def test_success_table_counts_per_run_and_population_and_takes_the_true_median():
+    def row(run, pop, seed, solved, wall):
+        return {"run": run, "population": pop, "seed": seed, "solved": solved, "wall_time_s": wall}
+
+    rows = [
+        row("curriculum", 64, 0, True, 300.0),
+        row("curriculum", 64, 1, True, 100.0),
+        row("curriculum", 64, 2, False, 50.0),
+        row("curriculum", 16, 0, True, 30.0),
+        row("curriculum", 16, 1, True, 10.0),
+        row("curriculum", 16, 2, True, 20.0),
+        row("baseline", 64, 0, False, 900.0),
+    ]
+    table = {(t["run"], t["population"]): t for t in time_to_solve.success_table(rows)}
+    assert set(table) == {("curriculum", 16), ("curriculum", 64), ("baseline", 64)}
+    # Two solved: the mean of the middle two, not the upper one; unsolved runs don't count.
+    assert table["curriculum", 64]["median_solved_wall_s"] == 200.0
+    assert table["curriculum", 64]["solved"] == 2 and table["curriculum", 64]["seeds"] == 3
+    assert table["curriculum", 16]["median_solved_wall_s"] == 20.0
+    assert table["curriculum", 16]["success_rate"] == 1.0
+    assert table["baseline", 64]["median_solved_wall_s"] is None
+    assert table["baseline", 64]["success_rate"] == 0.0
+
+
+def test_recorded_success_tables_match_their_rows():
+    results = Path(__file__).resolve().parents[1] / "benchmarks" / "results"
+    files = sorted(results.glob("time_to_solve_*.json"))
+    assert files
+    for f in files:
+        doc = json.loads(f.read_text())
+        if "success" in doc:  # a hand-noted partial record has rows and a note instead
+            assert doc["success"] == time_to_solve.success_table(doc["rows"]), f.name
+
+
 def test_tuning_tiny(tmp_path):
     from benchmarks import tuning
 
