@@ -179,6 +179,46 @@ def test_recorded_success_tables_match_their_rows():
             assert doc["success"] == time_to_solve.success_table(doc["rows"]), f.name
 
 
+def test_plot_success_merges_files_and_refuses_a_run_twice(tmp_path, capsys):
+    from benchmarks import plot_success
+
+    def row(run, pop, seed, solved, task="half_cheetah_jump"):
+        return {
+            "run": run,
+            "task": task,
+            "population": pop,
+            "generations": 150,
+            "seed": seed,
+            "solved": solved,
+            "wall_time_s": 10.0 + seed,
+        }
+
+    a, b = tmp_path / "a.json", tmp_path / "b.json"
+    a.write_text(json.dumps({"rows": [row("curriculum", 16, 0, False), row("curriculum", 16, 1, True)]}))
+    b.write_text(json.dumps({"rows": [row("curriculum", 64, 0, True), row("baseline", 64, 0, False)]}))
+    png = tmp_path / "s.png"
+    assert plot_success.main([str(a), str(b), "--out", str(png)]) == 0
+    assert png.stat().st_size > 0
+    table = time_to_solve.success_table(plot_success.merge_rows([a, b]))
+    assert {(t["run"], t["population"], t["solved"], t["seeds"]) for t in table} == {
+        ("curriculum", 16, 1, 2),
+        ("curriculum", 64, 1, 1),
+        ("baseline", 64, 0, 1),
+    }
+    capsys.readouterr()
+    # The same run in two files, or rows of two tasks: one line, exit 2, no plot.
+    dup = tmp_path / "dup.json"
+    dup.write_text(json.dumps({"rows": [row("curriculum", 16, 1, False)]}))
+    other = tmp_path / "other.json"
+    other.write_text(json.dumps({"rows": [row("curriculum", 32, 0, True, task="laikago_jump")]}))
+    for files in ([a, dup], [a, other], [tmp_path / "missing.json"]):
+        png2 = tmp_path / "no.png"
+        assert plot_success.main([*map(str, files), "--out", str(png2)]) == 2
+        err = capsys.readouterr().err
+        assert err.startswith("error: ") and err.count("\n") == 1
+        assert not png2.exists()
+
+
 def test_tuning_tiny(tmp_path):
     from benchmarks import tuning
 
