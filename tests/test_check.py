@@ -542,37 +542,44 @@ def test_height_sweep_rejects_bad_input(native_fitness, knots, height, offsets, 
         mc.height_sweep(native_fitness, knots, height, offsets)
 
 
-@pytest.mark.parametrize("population, solved", [(512, [0, 1, 2]), (1024, [0, 1])])
-def test_the_cheetah_curricula_at_large_populations_are_as_recorded(cheetah, population, solved):
+@pytest.mark.parametrize("population, solved, baseline_seeds", [(512, [0, 1, 2], [0]), (1024, [0, 1], [])])
+def test_the_cheetah_curricula_at_large_populations_are_as_recorded(
+    cheetah, population, solved, baseline_seeds
+):
     # Three seeds of the cheetah's fast options at populations 512 and 1024 (docs/RESULTS.md): each
     # run's last best, scored again here, has its recorded utility and succeeds exactly where the
     # record says the run solved 0.60 m (at 1024, seed 2 stopped at 0.50 m: at the goal, too fast),
-    # and the success table counts what the rows say.
+    # and the success table counts what the rows say. At 512 direct search (seed 0) spent the
+    # curriculum's whole budget on the 0.60 m box without solving it.
     record = _result_json(f"time_to_solve_cheetah_cpu_native_fast_{population}x150_3seeds.json")
-    rows = sorted(record["rows"], key=lambda r: r["seed"])
+    rows = sorted((r for r in record["rows"] if r["run"] == "curriculum"), key=lambda r: r["seed"])
+    baselines = [r for r in record["rows"] if r["run"] == "baseline"]
     assert [r["seed"] for r in rows] == [0, 1, 2]
     assert [r["seed"] for r in rows if r["solved"]] == solved
-    assert record["success"] == [
-        {
-            **record["success"][0],
-            "run": "curriculum",
-            "population": population,
-            "seeds": 3,
-            "solved": len(solved),
-        }
-    ]
+    assert [r["seed"] for r in baselines] == baseline_seeds
+    expected = [("curriculum", 3, len(solved))] + (
+        [("baseline", len(baseline_seeds), 0)] if baselines else []
+    )
+    assert [(t["run"], t["seeds"], t["solved"]) for t in record["success"]] == expected
+    assert {t["population"] for t in record["success"]} == {population}
     options = mc.CurriculumConfig.from_dict(rows[0]["config"]).fitness_options
     fitness = mc.make_fitness(cheetah, 20, "native", options=options)
-    for row in rows:
+    for row in rows + baselines:
         assert row["population"] == population == row["config"]["population"]
         last = row["stages"][-1]
         assert last["success"] == row["solved"]
+        m = fitness.metrics(np.asarray(row["best_knots"], np.float32)[None], last["env"]["box_height"])
+        assert bool(m.success[0]) == row["solved"], (row["run"], row["seed"])
+        assert float(m.utility[0]) == pytest.approx(row["final_utility"], rel=0.01)
+    for row in rows:
+        last = row["stages"][-1]
         assert (
             len(row["stages"])
             == row["completed_stages"]
             == (13 if row["solved"] else row["failed_stage"] + 1)
         )
-        m = fitness.metrics(np.asarray(row["best_knots"], np.float32)[None], last["env"]["box_height"])
-        assert bool(m.success[0]) == row["solved"], row["seed"]
-        assert float(m.utility[0]) == pytest.approx(row["final_utility"], rel=0.01)
         assert row["solved"] == (last["env"]["box_height"] == pytest.approx(0.6))
+    for row in baselines:
+        # The same budget as the curriculum's 13 stages of 150 generations, all on the target box.
+        assert row["generations_run"] == [13 * 150]
+        assert row["stages"][0]["env"]["box_height"] == pytest.approx(0.6)
