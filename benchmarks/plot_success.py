@@ -18,7 +18,7 @@ import json
 import sys
 from pathlib import Path
 
-from benchmarks.time_to_solve import plot_success, success_table
+from benchmarks.time_to_solve import plot_success, print_success_table, success_table
 
 
 def merge_rows(paths: list[Path]) -> list[dict]:
@@ -60,11 +60,7 @@ def main(argv=None) -> int:
         print("error: no rows in the given files", file=sys.stderr)
         return 2
     table = success_table(rows)
-    print(f"{'run':<11} {'population':>10} {'seeds':>5} {'solved':>6} {'rate':>5}")
-    for t in table:
-        print(
-            f"{t['run']:<11} {t['population']:>10} {t['seeds']:>5} {t['solved']:>6} {t['success_rate']:>5.2f}"
-        )
+    print_success_table(table)
     plot_success(args.out, table, args.title or rows[0]["task"])
     return 0
 

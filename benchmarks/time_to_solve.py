@@ -86,6 +86,16 @@ def success_table(rows: list[dict]) -> list[dict]:
     return table
 
 
+def print_success_table(table: list[dict]) -> None:
+    """``success_table``'s rows as a table on stdout."""
+    print(f"{'run':<11} {'population':>10} {'seeds':>5} {'solved':>6} {'rate':>5} {'median s':>9}")
+    for t in table:
+        med = "-" if t["median_solved_wall_s"] is None else f"{t['median_solved_wall_s']:.0f}"
+        print(
+            f"{t['run']:<11} {t['population']:>10} {t['seeds']:>5} {t['solved']:>6} {t['success_rate']:>5.2f} {med:>9}"
+        )
+
+
 def plot_success(path: Path, table: list[dict], title: str) -> None:
     import matplotlib
 
@@ -239,12 +249,7 @@ def main(argv=None) -> int:
         finally:
             restore()
     table = success_table(rows)
-    print(f"{'run':<11} {'population':>10} {'seeds':>5} {'solved':>6} {'rate':>5} {'median s':>9}")
-    for t in table:
-        med = "-" if t["median_solved_wall_s"] is None else f"{t['median_solved_wall_s']:.0f}"
-        print(
-            f"{t['run']:<11} {t['population']:>10} {t['seeds']:>5} {t['solved']:>6} {t['success_rate']:>5.2f} {med:>9}"
-        )
+    print_success_table(table)
     if args.plot is not None and table:
         plot_success(
             args.plot, table, f"{args.task}: {args.preset} preset, seeds {', '.join(map(str, args.seeds))}"
