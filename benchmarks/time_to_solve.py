@@ -11,7 +11,8 @@ setting and seed the curriculum runs to the target height (or its first failed
 stage); ``--baseline`` also runs direct CMA-ES on the target with the same
 budget and population. Rows hold solved, failed stage, wall and compile time;
 the table at the end, and ``--plot``, give the success rate against the
-population. Rows already in ``--out`` are kept and not run again, and
+population. Rows already in ``--out`` are kept and not run again (as are keys
+such as a ``note`` added to it; ``machine`` is this run's), and
 checkpoints go under ``--checkpoints``, so an interrupted run resumes (Ctrl-C
 stops at the next checkpoint; the same command goes on). MuJoCo's own warnings
 (members whose simulation diverged) go to ``--out`` with the suffix
@@ -154,9 +155,12 @@ def main(argv=None) -> int:
         resolve(args.task, args.preset, *args.settings[0], args.seeds[0], args.backend, flags)
     except SystemExit as e:
         return int(e.code or 2)
-    rows = []
+    rows, kept_keys = [], {}
     if args.out.exists():
-        rows = json.loads(args.out.read_text()).get("rows", [])
+        previous = json.loads(args.out.read_text())
+        rows = previous.get("rows", [])
+        # What a person added to the file (a "note" on how its rows ran) outlives the rewrite.
+        kept_keys = {k: v for k, v in previous.items() if k not in ("machine", "options", "rows", "success")}
     done = {(r["run"], r["population"], r["generations"], r["seed"]) for r in rows}
     machine = {
         "device_kind": jax.devices()[0].device_kind,
@@ -238,6 +242,7 @@ def main(argv=None) -> int:
                             "options": options,
                             "rows": rows,
                             "success": success_table(rows),
+                            **kept_keys,
                         }
                         args.out.write_text(json.dumps(doc, indent=1))
         except KeyboardInterrupt:

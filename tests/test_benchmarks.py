@@ -88,6 +88,12 @@ def test_time_to_solve_tiny(tmp_path):
     # Rows already written are not run again.
     assert time_to_solve.main([*args, "--flags", flags, "--baseline", "--out", str(out)]) == 0
     assert len(json.loads(out.read_text())["rows"]) == 8
+    # A row added later keeps the keys that the file's writer did not make, such as a note.
+    out.write_text(json.dumps({**json.loads(out.read_text()), "note": "how these rows ran"}))
+    more = [*args[:2], "--settings", "3x1", "--seeds", "2", *args[-2:]]
+    assert time_to_solve.main([*more, "--flags", flags, "--out", str(out)]) == 0
+    doc = json.loads(out.read_text())
+    assert len(doc["rows"]) == 9 and doc["note"] == "how these rows ran"
 
 
 def test_time_to_solve_sends_mujoco_warnings_to_a_file(tmp_path, monkeypatch, capfd, mujoco_warning):
