@@ -404,6 +404,30 @@ def test_the_gpu_baseline_at_population_4096_is_as_recorded(laikago):
     assert float(m.goal_distance[0]) > 1.0 and float(m.max_height[0]) < 0.6
 
 
+def test_the_cheetah_gpu_baseline_at_population_2048_is_as_recorded(cheetah):
+    # The cheetah's fast preset's direct search on one H200 (MJX, population 2048), stopped at
+    # generation 720 of its 780 (docs/RESULTS.md): its best stands still in front of the box, a calm
+    # end that float64 C MuJoCo on this CPU scores as MJX did, and it fails the success test.
+    name = "cheetah_h200_fast_preset_baseline_stopped_720of780"
+    record = _result_json(f"{name}_metrics.json")
+    assert record["stopped"] and record["curriculum"] is None and record["device"] == "NVIDIA H200"
+    run = record["baseline"]
+    assert run["backend"] == "mjx" and run["population"] == 2048 and not run["solved"]
+    stopped = run["stopped"]
+    assert (stopped["generation"], stopped["generations"]) == (720, 13 * 60)
+    assert stopped["env"]["box_height"] == pytest.approx(0.6)
+    curve = _result_knots(f"{name}_knots.npz", "baseline_stopped_best_per_generation")
+    assert len(curve) == 720 and float(curve.max()) == pytest.approx(stopped["best_utility"], abs=1e-4)
+    config = mc.CurriculumConfig.from_dict(_result_json(f"{name}_config.json")["config"])
+    assert config.population == 2048 and config.generations == 60 and config.stop_when_solved
+    fitness = mc.make_fitness(cheetah, 20, "native", options=config.fitness_options)
+    m = fitness.metrics(_result_knots(f"{name}_knots.npz", "baseline_stopped_best_knots")[None], 0.6)
+    assert float(m.utility[0]) == pytest.approx(stopped["best_utility"], rel=0.01)
+    assert not bool(m.success[0])
+    assert float(m.goal_distance[0]) > 1.9 and float(m.final_position[0, 0]) < cheetah.box_near_x
+    assert float(m.uprightness[0]) > 0.95 and float(m.end_speed[0]) < 0.5
+
+
 def test_direct_search_at_population_256_on_the_010m_box_is_as_recorded(laikago):
     # Direct CMA-ES at population 256 on the 0.10 m box, the fast preset's budget for a curriculum
     # to 0.10 m (docs/RESULTS.md): solved at generation 1130 of 2700, in its ninth attempt (eight
