@@ -155,12 +155,9 @@ def main(argv=None) -> int:
         resolve(args.task, args.preset, *args.settings[0], args.seeds[0], args.backend, flags)
     except SystemExit as e:
         return int(e.code or 2)
-    rows, kept_keys = [], {}
-    if args.out.exists():
-        previous = json.loads(args.out.read_text())
-        rows = previous.get("rows", [])
-        # What a person added to the file (a "note" on how its rows ran) outlives the rewrite.
-        kept_keys = {k: v for k, v in previous.items() if k not in ("machine", "options", "rows", "success")}
+    # What a person added to the file (a "note" on how its rows ran) outlives the rewrite.
+    previous = json.loads(args.out.read_text()) if args.out.exists() else {}
+    rows = previous.get("rows", [])
     done = {(r["run"], r["population"], r["generations"], r["seed"]) for r in rows}
     machine = {
         "device_kind": jax.devices()[0].device_kind,
@@ -238,11 +235,11 @@ def main(argv=None) -> int:
                             flush=True,
                         )
                         doc = {
+                            **previous,
                             "machine": machine,
                             "options": options,
                             "rows": rows,
                             "success": success_table(rows),
-                            **kept_keys,
                         }
                         args.out.write_text(json.dumps(doc, indent=1))
         except KeyboardInterrupt:
