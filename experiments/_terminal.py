@@ -2,8 +2,9 @@
 
 A progress bar (tqdm on a terminal, plain lines otherwise), the two-step stop:
 the first SIGINT or SIGTERM asks the search to stop at its next checkpoint, a
-second stops at once (both answered at once, even while XLA runs a chunk), and
-MuJoCo's log sent to the run folder instead of the terminal.
+second stops at once (both answered at once, even while XLA runs a chunk; a
+repeat within half a second is the same stop), and MuJoCo's log sent to the run
+folder instead of the terminal.
 """
 
 from __future__ import annotations
@@ -17,6 +18,7 @@ import threading
 import time
 
 __all__ = [
+    "REPEAT_WINDOW_S",
     "ProgressBar",
     "Stopper",
     "count_warnings",
@@ -74,31 +76,49 @@ class ProgressBar:
             self.bar = None
 
 
+# A signal that comes again within this long after the first is the same request. coreutils
+# `timeout` (without --foreground) sends its signal to the command and then to the command's
+# process group, so the command may get it twice, microseconds apart; a person who reads "Ctrl-C
+# again to stop now" and presses it takes longer than this.
+REPEAT_WINDOW_S = 0.5
+
+
 class Stopper:
     """Ctrl-C or SIGTERM (a scheduler's or ``timeout``'s stop) during the search.
 
     The first asks the search to stop at its next checkpoint (``request_stop``), so the
     chunk that is running is finished and saved and no exception breaks off XLA; a
-    second stops at once (``stop_now``), keeping the last checkpoint.
+    second stops at once (``stop_now``), keeping the last checkpoint. A second that comes
+    within ``repeat_s`` of the first is taken for the same signal delivered twice (as
+    ``timeout`` does) and ignored.
 
     Args:
       request_stop: called with no argument on the first signal.
       stop_now: called on the second; it should not return (:func:`install_stopper`'s
         ends the process). Default: raise ``KeyboardInterrupt``, as Python's Ctrl-C does.
+      repeat_s: how long after the first a signal is still the same request, s.
+      clock: seconds, monotonic (``time.monotonic``).
     """
 
-    def __init__(self, request_stop, stop_now=None):
+    def __init__(self, request_stop, stop_now=None, repeat_s: float = REPEAT_WINDOW_S, clock=time.monotonic):
         self.request_stop = request_stop
         self.stop_now = stop_now
+        self.repeat_s = repeat_s
+        self.clock = clock
         self.count = 0
+        self.first_at = None
 
     def __call__(self, signum, frame=None):
+        now = self.clock()
+        if self.first_at is not None and now - self.first_at < self.repeat_s:
+            return
         self.count += 1
         if self.count > 1:
             if self.stop_now is None:
                 raise KeyboardInterrupt
             self.stop_now()
             return
+        self.first_at = now
         self.request_stop()
         # os.write, not print: the handler may interrupt a print to the same stream.
         os.write(2, b"\nstopping at the next checkpoint (Ctrl-C again to stop now)\n")
@@ -126,8 +146,8 @@ def install_stopper(request_stop, farewell: str = "", stop_now=None):
     and during a search chunk it waits inside XLA (a chunk of many generations can take
     minutes). So the handlers here do nothing: the signal's number goes through
     ``signal.set_wakeup_fd`` to a watcher thread, which answers at once: the first signal
-    asks to stop at the next checkpoint (and says so), the second prints ``farewell``
-    and ends the process with code 130. Checkpoints are renamed into place when complete,
+    asks to stop at the next checkpoint (and says so), the second (half a second or
+    more later) prints ``farewell`` and ends the process with code 130. Checkpoints are renamed into place when complete,
     so an exit at any moment keeps the last one.
 
     Args:

@@ -3,6 +3,7 @@ import json
 import os
 import signal
 import sys
+import time
 
 import jsonschema
 import numpy as np
@@ -401,17 +402,39 @@ def test_init_from_run_folder_and_npz(run_folder, tmp_path, capsys):
 
 
 def test_first_signal_asks_to_stop_and_a_second_stops_at_once():
-    asked, stopped = [], []
-    stopper = _terminal.Stopper(lambda: asked.append(True))
+    asked, stopped, now = [], [], [100.0]
+    stopper = _terminal.Stopper(lambda: asked.append(True), clock=lambda: now[0])
     stopper(signal.SIGINT, None)  # no exception: the search stops at its next checkpoint
     assert asked == [True]
+    now[0] += _terminal.REPEAT_WINDOW_S
     with pytest.raises(KeyboardInterrupt):
         stopper(signal.SIGINT, None)
     assert asked == [True]
-    stopper = _terminal.Stopper(lambda: asked.append(True), stop_now=lambda: stopped.append(True))
+    stopper = _terminal.Stopper(
+        lambda: asked.append(True), stop_now=lambda: stopped.append(True), clock=lambda: now[0]
+    )
     stopper(signal.SIGTERM)
+    now[0] += 2.0
     stopper(signal.SIGINT)
     assert asked == [True, True] and stopped == [True]
+
+
+def test_a_signal_delivered_twice_at_once_is_one_stop():
+    # coreutils `timeout` signals the command and then its process group: the command may get the
+    # signal twice, microseconds apart. That is one request to stop at the next checkpoint.
+    asked, stopped, now = [], [], [5.0]
+    stopper = _terminal.Stopper(
+        lambda: asked.append(True), stop_now=lambda: stopped.append(True), clock=lambda: now[0]
+    )
+    stopper(signal.SIGINT)
+    now[0] += 1e-5
+    stopper(signal.SIGINT)
+    now[0] += _terminal.REPEAT_WINDOW_S / 2
+    stopper(signal.SIGTERM)
+    assert asked == [True] and stopped == []
+    now[0] += _terminal.REPEAT_WINDOW_S  # a deliberate second one, later
+    stopper(signal.SIGINT)
+    assert asked == [True] and stopped == [True]
 
 
 def test_signals_are_answered_while_a_chunk_runs(tmp_path):
@@ -436,6 +459,7 @@ def test_signals_are_answered_while_a_chunk_runs(tmp_path):
         if line.startswith("[curriculum stage 0] gen 4/40"):
             proc.send_signal(signal.SIGINT)
         elif line.startswith("stopping at the next checkpoint"):
+            time.sleep(_terminal.REPEAT_WINDOW_S + 0.2)  # sooner would be the first one repeated
             proc.send_signal(signal.SIGINT)
     proc.wait(timeout=120)
     err = "".join(seen)
@@ -467,10 +491,13 @@ def test_signal_keeps_the_checkpoint_and_resumes(tmp_path):
     for line in proc.stderr:  # the progress lines: wait until the search runs
         if line.startswith("[curriculum stage 0] gen"):
             break
+    # Two at once, as coreutils `timeout` may deliver its one (two kinds, so that the kernel cannot
+    # merge them into one): still one stop at the next checkpoint.
     proc.send_signal(signal.SIGTERM)
+    proc.send_signal(signal.SIGINT)
     _, err = proc.communicate(timeout=120)
     assert proc.returncode == 130, err
-    assert "stopping at the next checkpoint" in err
+    assert "stopping at the next checkpoint" in err and "stopped now" not in err, err
     assert "--resume" in err and "Traceback" not in err and "Exception ignored" not in err
     assert any((out / "checkpoints" / "curriculum").iterdir())
     status = subprocess.run(
