@@ -405,24 +405,28 @@ def test_the_gpu_baseline_at_population_4096_is_as_recorded(laikago):
 
 
 def test_the_cheetah_gpu_baseline_at_population_2048_is_as_recorded(cheetah):
-    # The cheetah's fast preset's direct search on one H200 (MJX, population 2048), stopped at
-    # generation 720 of its 780 (docs/RESULTS.md): its best stands still in front of the box, a calm
-    # end that float64 C MuJoCo on this CPU scores as MJX did, and it fails the success test.
-    name = "cheetah_h200_fast_preset_baseline_stopped_720of780"
+    # The cheetah's fast preset's direct search on one H200 (MJX, population 2048), its whole 780
+    # generations over three device calls (docs/RESULTS.md): not solved; its best stands still in
+    # front of the box, a calm end that float64 C MuJoCo on this CPU scores as MJX did (and as the
+    # run's own C replay on the H200's host did), and it fails the success test.
+    name = "cheetah_h200_fast_preset_baseline"
     record = _result_json(f"{name}_metrics.json")
-    assert record["stopped"] and record["curriculum"] is None and record["device"] == "NVIDIA H200"
+    assert not record["stopped"] and record["curriculum"] is None and record["device"] == "NVIDIA H200"
     run = record["baseline"]
     assert run["backend"] == "mjx" and run["population"] == 2048 and not run["solved"]
-    stopped = run["stopped"]
-    assert (stopped["generation"], stopped["generations"]) == (720, 13 * 60)
-    assert stopped["env"]["box_height"] == pytest.approx(0.6)
-    curve = _result_knots(f"{name}_knots.npz", "baseline_stopped_best_per_generation")
-    assert len(curve) == 720 and float(curve.max()) == pytest.approx(stopped["best_utility"], abs=1e-4)
+    assert run["stopped"] is None and len(run["stages"]) == 1 and run["failed_stage"] == 0
+    stage = run["stages"][0]
+    assert stage["generations"] == 13 * 60 and not stage["success"]
+    assert stage["env"]["box_height"] == pytest.approx(0.6)
+    assert not stage["check"]["replay"]["success"] and stage["check"]["perturbed"]["success_rate"] == 0
+    curve = _result_knots(f"{name}_knots.npz", "baseline_stage0_best_per_generation")
+    assert len(curve) == 780 and float(curve.max()) == pytest.approx(stage["best_utility"], abs=1e-4)
     config = mc.CurriculumConfig.from_dict(_result_json(f"{name}_config.json")["config"])
     assert config.population == 2048 and config.generations == 60 and config.stop_when_solved
     fitness = mc.make_fitness(cheetah, 20, "native", options=config.fitness_options)
-    m = fitness.metrics(_result_knots(f"{name}_knots.npz", "baseline_stopped_best_knots")[None], 0.6)
-    assert float(m.utility[0]) == pytest.approx(stopped["best_utility"], rel=0.01)
+    m = fitness.metrics(_result_knots(f"{name}_knots.npz", "baseline_stage0_best_knots")[None], 0.6)
+    assert float(m.utility[0]) == pytest.approx(stage["best_utility"], rel=0.01)
+    assert float(m.utility[0]) == pytest.approx(stage["check"]["replay"]["utility"], abs=0.01)
     assert not bool(m.success[0])
     assert float(m.goal_distance[0]) > 1.9 and float(m.final_position[0, 0]) < cheetah.box_near_x
     assert float(m.uprightness[0]) > 0.95 and float(m.end_speed[0]) < 0.5
