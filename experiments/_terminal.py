@@ -147,8 +147,8 @@ def install_stopper(request_stop, farewell: str = "", stop_now=None):
     minutes). So the handlers here do nothing: the signal's number goes through
     ``signal.set_wakeup_fd`` to a watcher thread, which answers at once: the first signal
     asks to stop at the next checkpoint (and says so), the second (half a second or
-    more later) prints ``farewell`` and ends the process with code 130. Checkpoints are renamed into place when complete,
-    so an exit at any moment keeps the last one.
+    more later) prints ``farewell`` and ends the process with code 130. Checkpoints are
+    renamed into place when complete, so an exit at any moment keeps the last one.
 
     Args:
       request_stop: :func:`mjx_curriculum.request_stop`.
