@@ -1,6 +1,6 @@
 """Success rate against population, merged from several ``time_to_solve`` result files.
 
-    python -m benchmarks.plot_success benchmarks/results/time_to_solve_cheetah_*.json \\
+    python -m benchmarks.plot_success benchmarks/results/time_to_solve_cheetah_*native*.json \\
         --out docs/img/cheetah_cpu_success_vs_population.png \\
         --title "half-cheetah, fast options, K = 150, native backend: target (0.60 m) solved"
 

@@ -630,3 +630,26 @@ def test_the_cheetah_curricula_at_large_populations_are_as_recorded(
         # The same budget as the curriculum's 13 stages of 150 generations, all on the target box.
         assert row["generations_run"] == [13 * 150]
         assert row["stages"][0]["env"]["box_height"] == pytest.approx(0.6)
+
+
+def test_the_cheetah_curriculum_at_population_4096_on_a_gpu_is_as_recorded(cheetah):
+    # Seed 0 of the cheetah's fast options at population 4096 on one H200 (MJX; docs/RESULTS.md):
+    # every stage to 0.60 m solved in 115 generations, yet the last best, replayed in float64 C
+    # MuJoCo, lands on the box and fails, on the run's host and here alike.
+    record = _result_json("time_to_solve_cheetah_h200_mjx_fast_4096x150_partial.json")
+    assert record["machine"]["device_kind"] == "NVIDIA H200" and record["options"]["backend"] == "mjx"
+    (row,) = record["rows"]
+    assert (row["run"], row["population"], row["seed"], row["solved"]) == ("curriculum", 4096, 0, True)
+    assert len(row["stages"]) == row["completed_stages"] == 13 and sum(row["generations_run"]) == 115
+    assert all(s["success"] for s in row["stages"])
+    last = row["stages"][-1]
+    assert last["env"]["box_height"] == pytest.approx(0.6)
+    replay = last["check"]["replay"]
+    assert not replay["success"] and replay["body_contact_time_s"] > 1
+    assert [(t["run"], t["seeds"], t["solved"]) for t in record["success"]] == [("curriculum", 1, 1)]
+    options = mc.CurriculumConfig.from_dict(row["config"]).fitness_options
+    fitness = mc.make_fitness(cheetah, 20, "native", options=options)
+    m = fitness.metrics(np.asarray(row["best_knots"], np.float32)[None], 0.6)
+    assert not bool(m.success[0])
+    assert float(m.utility[0]) == pytest.approx(replay["utility"], rel=0.01)
+    assert float(m.goal_distance[0]) == pytest.approx(replay["goal_distance"], abs=0.05)
