@@ -388,6 +388,35 @@ def test_the_seed2_run_from_flat_ground_is_as_recorded(laikago):
     assert stages[12]["success"] and all(s["success"] for s in stages if s["planned"] in (0, 1, 2, 4, 6))
 
 
+def test_the_seed3_run_from_flat_ground_is_as_recorded(laikago):
+    # The fast preset from flat ground, seed 3, one run to its end (docs/RESULTS.md): every planned
+    # box to 0.35 m solved, four of them by the retimed warm start alone; the 0.375 m box failed (the
+    # forelegs propped on its near edge) and so did the 0.3625 m box its split inserted (beyond the
+    # goal); a smaller step would have been under the minimum, so the run ended there.
+    _, fitness = _fast_preset_fitness(laikago)
+    name = "laikago_native_fast_preset_from_flat_seed3"
+    record = _result_json(f"{name}_metrics.json")
+    assert record["config"]["preset"] == "fast" and record["config"]["config"]["seed"] == 3
+    assert record["config"]["initial_knots"] is None  # from the home pose, not from another run
+    stages = record["stages"]
+    heights = [s["env"]["box_height"] for s in stages]
+    assert heights == [0.0, 0.05, 0.1, 0.15, 0.2, 0.25, 0.275, 0.3, 0.325, 0.35, 0.375, 0.3625]
+    assert [s["planned"] for s in stages] == [*range(11), None]  # None: inserted by the split
+    assert record["splits_used"] == 1 and record["done"] and not record["solved"]
+    assert all(s["success"] for s in stages[:10]) and not stages[10]["success"] and not stages[11]["success"]
+    assert [s["index"] for s in stages if s["success"] and s["generations"] == 0] == [4, 6, 8, 9]
+    failed = _assert_stages_as_recorded(fitness, name, stages)
+    goal_x = laikago.goal_position[0]
+    assert (
+        float(failed[10].goal_distance[0]) > 1.0
+        and float(failed[10].final_position[0, 0]) < laikago.box_near_x
+    )
+    assert (
+        float(failed[11].goal_distance[0]) > 0.25 and float(failed[11].final_position[0, 0]) > goal_x + 0.25
+    )
+    assert all(s["check"]["replay"]["success"] for s in stages[:10])
+
+
 def test_the_gpu_baseline_at_population_4096_is_as_recorded(laikago):
     # Direct CMA-ES on the 0.40 m box at population 4096 on one H100, stopped at generation 70
     # (docs/RESULTS.md): its best, scored by MJX in float32 on the GPU, is a calm stance with the
