@@ -613,7 +613,7 @@ def test_height_sweep_rejects_bad_input(native_fitness, knots, height, offsets, 
         (128, [0, 1, 2], [0, 1, 2]),
         (256, [0, 1, 2], [0, 1, 2]),
         (512, [0, 1, 2], [0, 1, 2]),
-        (1024, [0, 1], [0, 1]),
+        (1024, [0, 1], [0, 1, 2]),
     ],
 )
 def test_the_cheetah_curricula_at_large_populations_are_as_recorded(
@@ -622,8 +622,8 @@ def test_the_cheetah_curricula_at_large_populations_are_as_recorded(
     # Three seeds of the cheetah's fast options at populations 128 to 1024 (docs/RESULTS.md): each
     # run's last best, scored again here, has its recorded utility and succeeds exactly where the
     # record says the run solved 0.60 m (at 1024, seed 2 stopped at 0.50 m: at the goal, too fast),
-    # and the success table counts what the rows say. At 128 to 512 (seeds 0 to 2) and 1024 (seeds
-    # 0, 1) direct search spent the curriculum's whole budget on the 0.60 m box without solving it.
+    # and the success table counts what the rows say. At every one of these populations (seeds 0
+    # to 2) direct search spent the curriculum's whole budget on the 0.60 m box without solving it.
     name = {256: "time_to_solve_cheetah_native_fast_256x150_mixed_hosts.json"}.get(
         population, f"time_to_solve_cheetah_cpu_native_fast_{population}x150_3seeds.json"
     )
