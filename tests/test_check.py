@@ -337,6 +337,14 @@ def _assert_stages_as_recorded(fitness, name, stages):
     return failed
 
 
+def _from_flat_record(name, seed):
+    """A fast-preset run's record from the home pose with ``seed``, and its stages' box heights."""
+    record = _result_json(f"{name}_metrics.json")
+    assert record["config"]["preset"] == "fast" and record["config"]["config"]["seed"] == seed
+    assert record["config"]["initial_knots"] is None  # from the home pose, not from another run
+    return record, [s["env"]["box_height"] for s in record["stages"]]
+
+
 def test_the_split_run_continued_from_its_0125m_jump_is_as_recorded(laikago):
     # The split run went on from its 0.125 m best to 0.40 m (docs/RESULTS.md): every stage's best
     # gives, on its own box, the outcome that the run recorded (and a success its utility); the trunk
@@ -364,11 +372,8 @@ def test_the_seed2_run_from_flat_ground_is_as_recorded(laikago):
     # 0.30 m box and three smaller steps below it failed until no split was left.
     _, fitness = _fast_preset_fitness(laikago)
     name = "laikago_cpu_native_fast_preset_from_flat_seed2"
-    record = _result_json(f"{name}_metrics.json")
-    assert record["config"]["preset"] == "fast" and record["config"]["config"]["seed"] == 2
-    assert record["config"]["initial_knots"] is None  # from the home pose, not from another run
+    record, heights = _from_flat_record(name, 2)
     stages = record["stages"]
-    heights = [s["env"]["box_height"] for s in stages]
     assert heights[:13] == [0.0, 0.05, 0.1, 0.15, 0.125, 0.15, 0.2, 0.25, 0.225, 0.25, 0.275, 0.3, 0.2875]
     np.testing.assert_allclose(heights[13:], [0.3, 0.29375, 0.290625, 0.2890625])
     planned = [0, 1, 2, 3, None, 3, 4, 5, None, 5, 6, 7, None, 7, None, None, None]  # None: inserted
@@ -395,11 +400,8 @@ def test_the_seed3_run_from_flat_ground_is_as_recorded(laikago):
     # goal); a smaller step would have been under the minimum, so the run ended there.
     _, fitness = _fast_preset_fitness(laikago)
     name = "laikago_native_fast_preset_from_flat_seed3"
-    record = _result_json(f"{name}_metrics.json")
-    assert record["config"]["preset"] == "fast" and record["config"]["config"]["seed"] == 3
-    assert record["config"]["initial_knots"] is None  # from the home pose, not from another run
+    record, heights = _from_flat_record(name, 3)
     stages = record["stages"]
-    heights = [s["env"]["box_height"] for s in stages]
     assert heights == [0.0, 0.05, 0.1, 0.15, 0.2, 0.25, 0.275, 0.3, 0.325, 0.35, 0.375, 0.3625]
     assert [s["planned"] for s in stages] == [*range(11), None]  # None: inserted by the split
     assert record["splits_used"] == 1 and record["done"] and not record["solved"]
