@@ -408,14 +408,11 @@ def test_the_seed3_run_from_flat_ground_is_as_recorded(laikago):
     assert all(s["success"] for s in stages[:10]) and not stages[10]["success"] and not stages[11]["success"]
     assert [s["index"] for s in stages if s["success"] and s["generations"] == 0] == [4, 6, 8, 9]
     failed = _assert_stages_as_recorded(fitness, name, stages)
-    goal_x = laikago.goal_position[0]
-    assert (
-        float(failed[10].goal_distance[0]) > 1.0
-        and float(failed[10].final_position[0, 0]) < laikago.box_near_x
-    )
-    assert (
-        float(failed[11].goal_distance[0]) > 0.25 and float(failed[11].final_position[0, 0]) > goal_x + 0.25
-    )
+    # 0.375 m: in front of the box, far from the goal; 0.3625 m: past the goal by over the radius.
+    assert float(failed[10].goal_distance[0]) > 1.0
+    assert float(failed[10].final_position[0, 0]) < laikago.box_near_x
+    assert float(failed[11].goal_distance[0]) > 0.25
+    assert float(failed[11].final_position[0, 0]) > laikago.goal_position[0] + 0.25
     assert all(s["check"]["replay"]["success"] for s in stages[:10])
 
 
