@@ -3,10 +3,11 @@
     python -m benchmarks.tuning                                   # every variant, this machine's defaults
     python -m benchmarks.tuning --variants base it2_ls4 unroll4 --population 4096 \\
         --out benchmarks/results/tuning_h100.json
+    python -m benchmarks.tuning --mjx-impl warp --variants base it3_ls4 tol1e-5 ...
     XLA_FLAGS=... python -m benchmarks.tuning --variants base --tag xla-flags ...
 
 Each variant is the task's scene with some options changed (solver iterations,
-line search, cone, solver, condim of the contacts that only a failed jump makes,
+line search, stopping tolerances, cone, solver, condim of the contacts that only a failed jump makes,
 which pairs collide) and/or the time scan's ``unroll``. For each: MJX
 env-steps/s at ``--population`` over ``--duration`` s (compile apart, one
 warm-up, median of ``--repeats``), and the physics error: the largest qpos
@@ -54,6 +55,12 @@ VARIANTS: dict[str, tuple[dict, dict]] = {
     "it2_ls8": ({"iterations": 2, "ls_iterations": 8}, {}),
     "it2_ls4": ({"iterations": 2, "ls_iterations": 4}, {}),
     "it1_ls4": ({"iterations": 1, "ls_iterations": 4}, {}),
+    "it4_ls2": ({"iterations": 4, "ls_iterations": 2}, {}),
+    "it3_ls3": ({"iterations": 3, "ls_iterations": 3}, {}),
+    "it3_ls2": ({"iterations": 3, "ls_iterations": 2}, {}),
+    # Looser stopping tests: a solve that converges stops early (Warp per world, JAX's once all have).
+    "tol1e-5": ({"tolerance": 1e-5}, {}),
+    "ls_tol0.1": ({"ls_tolerance": 0.1}, {}),
     "cg": ({"solver": mujoco.mjtSolver.mjSOL_CG}, {}),
     "sparse": ({"jacobian": mujoco.mjtJacobian.mjJAC_SPARSE}, {}),
     "elliptic": ({"cone": mujoco.mjtCone.mjCONE_ELLIPTIC}, {}),
@@ -132,6 +139,12 @@ def main(argv=None) -> int:
     p.add_argument("--duration", type=float, default=1.0, help="episode length for the timing, s")
     p.add_argument("--accuracy-duration", type=float, default=0.4, help="episode length for the error, s")
     p.add_argument("--repeats", type=int, default=3)
+    p.add_argument(
+        "--mjx-impl",
+        choices=("jax", "warp"),
+        default="jax",
+        help="MJX's implementation for every variant (FitnessOptions.mjx_impl)",
+    )
     p.add_argument("--tag", default="", help="label stored with each row (e.g. the XLA flags' name)")
     p.add_argument("--out", type=Path, default=Path("benchmarks/results/tuning.json"))
     args = p.parse_args(argv)
@@ -168,6 +181,7 @@ def main(argv=None) -> int:
         folder = Path(tmp)
         for name in args.variants:
             edits, options = VARIANTS[name]
+            options = {**options, "mjx_impl": args.mjx_impl}
             if ("failure_condim" in edits or "no_shanks" in edits) and args.task not in _FAILURE_GEOMS:
                 continue
             task = variant_task(base, edits, folder)
@@ -175,7 +189,8 @@ def main(argv=None) -> int:
                 "variant": name,
                 "tag": args.tag,
                 "xla_flags": xla_flags,
-                "edits": {k: int(v) for k, v in edits.items()},
+                # Enums and counts as integers, tolerances as floats.
+                "edits": {k: v if isinstance(v, float) else int(v) for k, v in edits.items()},
                 **options,
             }
             row.update(measure(task, options, args.population, args.duration, args.repeats))

@@ -2,6 +2,7 @@ import json
 from pathlib import Path
 
 import numpy as np
+import pytest
 
 from benchmarks import throughput, time_to_solve
 
@@ -243,6 +244,26 @@ def test_tuning_tiny(tmp_path):
     assert tuning.main([*again, "--out", str(out)]) == 0
     tags = [(r["variant"], r["tag"]) for r in json.loads(out.read_text())["rows"]]
     assert tags == [("base", ""), ("it2_ls4", ""), ("base", "again")]
+
+
+def test_tuning_warp_variants(tmp_path):
+    from benchmarks import tuning
+    from mjx_curriculum import _warp
+
+    if not _warp.available():
+        pytest.skip("warp-lang is not installed")
+    out = tmp_path / "w.json"
+    args = ["--task", "half_cheetah_jump", "--population", "4", "--duration", "0.02", "--mjx-impl", "warp"]
+    args += ["--accuracy-duration", "0.05", "--repeats", "1", "--variants", "base", "tol1e-5"]
+    assert tuning.main([*args, "--out", str(out)]) == 0
+    rows = {r["variant"]: r for r in json.loads(out.read_text())["rows"]}
+    assert {r["mjx_impl"] for r in rows.values()} == {"warp"}
+    assert rows["tol1e-5"]["edits"] == {"tolerance": 1e-5}
+    # Warp's float32 physics against converged float64 C on 25 calm steps.
+    assert rows["base"]["max_qpos_error"] < 1e-3
+    with pytest.raises(SystemExit) as bad:  # argparse's own exit on an unknown choice
+        tuning.main(["--mjx-impl", "pallas", "--out", str(out)])
+    assert bad.value.code == 2
 
 
 def test_replay_tiny(tmp_path):
