@@ -7,8 +7,9 @@
     XLA_FLAGS=... python -m benchmarks.tuning --variants base --tag xla-flags ...
 
 Each variant is the task's scene with some options changed (solver iterations,
-line search, stopping tolerances, cone, solver, condim of the contacts that only a failed jump makes,
-which pairs collide) and/or the time scan's ``unroll``. For each: MJX
+line search, stopping tolerances, cone, solver, condim of the contacts that only
+a failed jump makes, which pairs collide) and/or the time scan's ``unroll``, on
+MJX's JAX or Warp implementation (``--mjx-impl``). For each: MJX
 env-steps/s at ``--population`` over ``--duration`` s (compile apart, one
 warm-up, median of ``--repeats``), and the physics error: the largest qpos
 difference over ``--accuracy-duration`` s of calm random knots between the

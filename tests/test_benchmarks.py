@@ -259,7 +259,7 @@ def test_tuning_warp_variants(tmp_path):
     rows = {r["variant"]: r for r in json.loads(out.read_text())["rows"]}
     assert {r["mjx_impl"] for r in rows.values()} == {"warp"}
     assert rows["tol1e-5"]["edits"] == {"tolerance": 1e-5}
-    # Warp's float32 physics against converged float64 C on 25 calm steps.
+    # Warp's float32 physics against converged float64 C on 10 calm steps.
     assert rows["base"]["max_qpos_error"] < 1e-3
     with pytest.raises(SystemExit) as bad:  # argparse's own exit on an unknown choice
         tuning.main(["--mjx-impl", "pallas", "--out", str(out)])
