@@ -416,6 +416,41 @@ def test_the_seed3_run_from_flat_ground_is_as_recorded(laikago):
     assert all(s["check"]["replay"]["success"] for s in stages[:10])
 
 
+def test_the_seed5_run_from_flat_ground_is_as_recorded(laikago):
+    # The fast preset from flat ground, seed 5, one run to its end (docs/RESULTS.md): every box to
+    # 0.2375 m solved, 0.10 m after a split; the 0.25 m box failed from the 0.20, 0.225 and 0.2375 m
+    # jumps (twice beyond the goal, once astride the box), and a smaller step was under the minimum.
+    # Then the 0.25 m box once more from the 0.2375 m jump at population 1024: astride the box again.
+    _, fitness = _fast_preset_fitness(laikago)
+    name = "laikago_cpu_native_fast_preset_from_flat_seed5"
+    saved = _result_json(f"{name}_config.json")
+    assert saved["preset"] == "fast" and saved["config"]["seed"] == 5 and saved["initial_knots"] is None
+    record = _result_json(f"{name}_metrics.json")["curriculum"]
+    stages = record["stages"]
+    heights = [s["env"]["box_height"] for s in stages]
+    np.testing.assert_allclose(
+        heights, [0.0, 0.05, 0.1, 0.075, 0.1, 0.15, 0.2, 0.25, 0.225, 0.25, 0.2375, 0.25]
+    )
+    assert [s["planned"] for s in stages] == [0, 1, 2, None, 2, 3, 4, 5, None, 5, None, 5]  # None: inserted
+    assert record["failed_stage"] == 7 and not record["solved"] and record["stopped"] is None
+    assert [s["index"] for s in stages if not s["success"]] == [2, 7, 9, 11]
+    failed = _assert_stages_as_recorded(fitness, name, stages)
+    goal_x = laikago.goal_position[0]
+    assert float(failed[9].final_position[0, 0]) > goal_x + 0.25  # beyond the goal
+    assert laikago.box_near_x < float(failed[11].final_position[0, 0]) < goal_x - 0.25  # astride
+    assert all(s["check"]["replay"]["success"] for s in stages if s["success"])
+    wider = "laikago_cpu_native_1024_0.25m_from_seed5_0.2375m"
+    saved = _result_json(f"{wider}_config.json")
+    np.testing.assert_array_equal(
+        np.asarray(saved["initial_knots"], np.float32),
+        _result_knots(f"{name}_knots.npz", "curriculum_stage10_best_knots"),
+    )
+    run = _result_json(f"{wider}_metrics.json")["curriculum"]
+    assert run["population"] == 1024 and len(run["stages"]) == 1 and run["stages"][0]["generations"] == 100
+    m = _assert_stages_as_recorded(fitness, wider, run["stages"])[0]
+    assert laikago.box_near_x < float(m.final_position[0, 0]) < goal_x - 0.25
+
+
 def test_the_gpu_baseline_at_population_4096_is_as_recorded(laikago):
     # Direct CMA-ES on the 0.40 m box at population 4096 on one H100, stopped at generation 70
     # (docs/RESULTS.md): its best, scored by MJX in float32 on the GPU, is a calm stance with the
