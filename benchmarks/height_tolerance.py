@@ -3,6 +3,7 @@
     python -m benchmarks.height_tolerance                       # the committed Laikago jumps
     python -m benchmarks.height_tolerance --jump runs/x/best_knots.npz:curriculum_stage2_best_knots@0.10 \\
         --span 0.03 --step 0.005 --out tolerance.json
+    python -m benchmarks.height_tolerance --run runs/x --span 0.025 --step 0.0025 --out bands.json
 
 Each ``--jump FILE.npz:KEY@HEIGHT`` is one member's ``(N, action_dim)`` knots
 and the box height it was found on. Its knots are rolled out, in one batched
@@ -12,8 +13,17 @@ dropped), with the utility options and success test of ``--preset`` (default
 ``fast``) for the task, and the offsets where it succeeds are printed as a row
 (``S`` success, ``.`` not). The curriculum's premise is that a stage's best is
 close to a solution of the next, taller stage: the band of heights a best
-still solves is the most direct measure of that. Writes JSON (the machine,
-the options, one row per jump); asserts nothing.
+still solves is the most direct measure of that.
+
+``--run RUN`` (repeatable) takes a run's record instead: a run folder
+(``metrics.json`` and ``best_knots.npz``, docs/outputs.md) or the stem of a
+pair ``RUN_metrics.json`` and ``RUN_knots.npz`` (as in ``benchmarks/results``;
+a checkpoint's progress record, with its ``stages`` at the top, is read too).
+Every solved curriculum stage on a box of ``--min-height`` or more (0.10 m)
+becomes a jump, and its row also says what the run's next stage, which
+started from that jump, did (``next``: its box, success and generations;
+``None`` for the last stage). Writes JSON (the machine, the options, one row
+per jump); asserts nothing.
 """
 
 from __future__ import annotations
@@ -65,6 +75,45 @@ def _load(file: str, key: str) -> np.ndarray:
         return np.asarray(z[key], np.float32)
 
 
+def _run_jumps(run: str, min_height: float) -> list[tuple[str, np.ndarray, float, dict]]:
+    """A run record's solved stages on boxes of ``min_height`` m or more: (spec, knots, height, extra)."""
+    folder = Path(run)
+    if folder.is_dir():
+        metrics_file, knots_file = folder / "metrics.json", folder / "best_knots.npz"
+    else:
+        metrics_file, knots_file = Path(f"{run}_metrics.json"), Path(f"{run}_knots.npz")
+    for f in (metrics_file, knots_file):
+        if not f.is_file():
+            raise ValueError(f"--run {run}: no {f}")
+    try:
+        record = json.loads(metrics_file.read_text())
+    except json.JSONDecodeError as e:
+        raise ValueError(f"--run {run}: {metrics_file} is not JSON ({e})") from None
+    stages = (record.get("curriculum") or {}).get("stages", record.get("stages"))
+    if not isinstance(stages, list):
+        raise ValueError(f"--run {run}: {metrics_file} holds no curriculum stages")
+    jumps = []
+    for i, stage in enumerate(stages):
+        h = float(stage["env"]["box_height"])
+        if not stage["success"] or h < min_height - 1e-9:
+            continue
+        nxt = stages[i + 1] if i + 1 < len(stages) else None
+        extra = {
+            "run": run,
+            "stage": i,
+            "next": None
+            if nxt is None
+            else {
+                "box_m": float(nxt["env"]["box_height"]),
+                "success": bool(nxt["success"]),
+                "generations": int(nxt["generations"]),
+            },
+        }
+        key = f"curriculum_stage{i}_best_knots"
+        jumps.append((f"{knots_file}:{key}@{h:.6g}", _load(str(knots_file), key), h, extra))
+    return jumps
+
+
 def main(argv=None) -> int:
     p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("--task", default="laikago_jump", choices=mc.tasks.names())
@@ -73,6 +122,13 @@ def main(argv=None) -> int:
         action="append",
         help="FILE.npz:KEY@HEIGHT, repeatable (default: the committed Laikago jumps)",
     )
+    p.add_argument(
+        "--run",
+        action="append",
+        help="a run folder or a benchmarks/results stem (RUN_metrics.json, RUN_knots.npz), repeatable: "
+        "its solved stages, and what the next stage did",
+    )
+    p.add_argument("--min-height", type=float, default=0.10, help="with --run: the lowest box, m (0.10)")
     p.add_argument("--span", type=float, default=0.03, help="largest offset either side, m (0.03)")
     p.add_argument("--step", type=float, default=0.005, help="offset step, m (0.005)")
     p.add_argument("--backend", default="native", choices=["native", "mjx"])
@@ -97,16 +153,23 @@ def main(argv=None) -> int:
         task = dataclasses.replace(task, max_body_contact=limit)
     preset = PRESETS[args.preset]
     options = mc.FitnessOptions(**preset.get("fitness", {}).get(task.name, {}))
-    specs = args.jump or (list(DEFAULT_JUMPS) if task.name == "laikago_jump" else [])
-    if not specs:
-        return fail(f"no default jumps for {task.name}: pass --jump FILE.npz:KEY@HEIGHT")
+    if not (np.isfinite(args.min_height) and args.min_height >= 0):
+        return fail(f"--min-height must be >= 0, got {args.min_height}")
+    default = list(DEFAULT_JUMPS) if task.name == "laikago_jump" and not args.run else []
+    specs = args.jump or default
+    if not specs and not args.run:
+        return fail(f"no default jumps for {task.name}: pass --jump FILE.npz:KEY@HEIGHT or --run RUN")
     try:
         jumps = [(spec, *parse_jump(spec)) for spec in specs]
-        loaded = [(spec, _load(file, key), h) for spec, file, key, h in jumps]
-    except (ValueError, OSError) as e:
-        return fail(str(e))
+        loaded = [(spec, _load(file, key), h, {}) for spec, file, key, h in jumps]
+        for run in args.run or ():
+            loaded += _run_jumps(run, args.min_height)
+    except (ValueError, OSError, KeyError, TypeError) as e:
+        return fail(str(e) if not isinstance(e, KeyError) else f"a stage record lacks {e}")
+    if not loaded:
+        return fail(f"no solved stage on a box of {args.min_height} m or more in --run {', '.join(args.run)}")
     n = args.num_points or loaded[0][1].shape[0]
-    for spec, knots, h in loaded:
+    for spec, knots, h, _ in loaded:
         if knots.shape != (n, task.action_dim):
             return fail(f"{spec}: knots must have shape ({n}, {task.action_dim}), got {knots.shape}")
         if not 0 <= h <= task.max_box_height:
@@ -116,12 +179,22 @@ def main(argv=None) -> int:
     fitness = mc.make_fitness(task, n, args.backend, options=options)
     rows = []
     print(f"box m   offsets, m: {' '.join(f'{o:+.3f}' for o in offsets)}")
-    for spec, knots, h in loaded:
+    for spec, knots, h, extra in loaded:
         r = mc.height_sweep(fitness, knots, h, offsets)
         marks = {round(o, 9): "S" if s else "." for o, s in zip(r["offsets_m"], r["success"], strict=True)}
         line = " ".join(f"{marks.get(round(o, 9), ' '):>6}" for o in offsets)
-        print(f"{h:5.3f} {' ' * 12}{line}  band {r['band_m']}  {spec}", flush=True)
-        rows.append({"jump": spec, "height_m": h, **r})
+        nxt = extra.get("next")
+        then = (
+            ""
+            if not extra
+            else "  next: none"
+            if nxt is None
+            else (
+                f"  next: {nxt['box_m']:.4g} m {'solved' if nxt['success'] else 'failed'} in {nxt['generations']}"
+            )
+        )
+        print(f"{h:5.3f} {' ' * 12}{line}  band {r['band_m']}{then}  {spec}", flush=True)
+        rows.append({"jump": spec, "height_m": h, **extra, **r})
     result = {
         "task": task.name,
         "backend": fitness.backend,

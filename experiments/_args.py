@@ -156,13 +156,20 @@ def build_parser(task_name: str, description: str) -> argparse.ArgumentParser:
     )
     p.add_argument("--skip-curriculum", action="store_true", help="run only the baseline")
     p.add_argument("--skip-baseline", action="store_true", help="run only the curriculum")
-    p.add_argument("--continue-on-failure", action="store_true", help="go on after a failed stage")
+    p.add_argument(
+        "--continue-on-failure",
+        action=argparse.BooleanOptionalAction,
+        default=None,
+        help="go on after a failed stage (default: stop there, except the quick preset)",
+    )
     p.add_argument(
         "--stop-when-solved",
-        action="store_true",
+        action=argparse.BooleanOptionalAction,
+        default=None,
         help="end a stage at the first checkpoint where its best member succeeds (time to solve); "
         "looked at before the first generation (a warm start that already succeeds runs none) and "
-        "then at every checkpoint; without --checkpoint-every, every 10 generations",
+        "then at every checkpoint; without --checkpoint-every, every 10 generations. On in the fast "
+        "preset; --no-stop-when-solved runs every stage its whole --generations",
     )
     p.add_argument(
         "--restart-patience",

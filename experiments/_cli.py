@@ -95,8 +95,12 @@ def resolve_config(args, task, mc):
         "strategy": args.strategy,
         "seed": args.seed,
         "backend": resolved_backend,
-        "continue_on_failure": args.continue_on_failure or preset.get("continue_on_failure", False),
-        "stop_when_solved": args.stop_when_solved or preset.get("stop_when_solved", False),
+        "continue_on_failure": args.continue_on_failure
+        if args.continue_on_failure is not None
+        else preset.get("continue_on_failure", False),
+        "stop_when_solved": args.stop_when_solved
+        if args.stop_when_solved is not None
+        else preset.get("stop_when_solved", False),
         "checkpoint_every": args.checkpoint_every
         if args.checkpoint_every is not None
         else preset.get("checkpoint_every"),

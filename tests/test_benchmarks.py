@@ -325,6 +325,51 @@ def test_height_tolerance_tiny(tmp_path, capsys):
         assert capsys.readouterr().err.startswith("error: ")
 
 
+def test_height_tolerance_of_a_run_record(tmp_path, capsys):
+    from benchmarks import height_tolerance
+
+    results = Path(__file__).resolve().parents[1] / "benchmarks" / "results"
+    seed5 = results / "laikago_cpu_native_fast_preset_from_flat_seed5"
+    out = tmp_path / "b.json"
+    # Seed 5's last solved stage (10, 0.2375 m) is the only one this high; the 0.25 m stage after it failed.
+    args = ["--run", str(seed5), "--min-height", "0.23", "--span", "0", "--step", "0.01", "--out", str(out)]
+    assert height_tolerance.main(args) == 0
+    (row,) = json.loads(out.read_text())["rows"]
+    assert row["stage"] == 10 and row["height_m"] == 0.2375 and row["run"] == str(seed5)
+    assert row["jump"].endswith("_knots.npz:curriculum_stage10_best_knots@0.2375")
+    assert row["next"] == {"box_m": 0.25, "success": False, "generations": 300}
+    assert row["success"] == [True] and row["band_m"] == [0.0, 0.0]
+    assert "next: 0.25 m failed in 300" in capsys.readouterr().out
+
+    # A run folder (metrics.json and best_knots.npz as the experiments write them); its last stage has no next.
+    vault = results / "laikago_h100host_native_256_retime_maxcontact0.1_0.40m_knots.npz"
+    folder = tmp_path / "run"
+    folder.mkdir()
+    with np.load(vault) as z:
+        np.savez(folder / "best_knots.npz", curriculum_stage1_best_knots=z["curriculum_stage0_best_knots"])
+    stage = {"env": {"box_height": 0.40}, "success": True, "generations": 7}
+    failed = {"env": {"box_height": 0.35}, "success": False, "generations": 300}
+    (folder / "metrics.json").write_text(json.dumps({"curriculum": {"stages": [failed, stage]}}))
+    assert height_tolerance.main(["--run", str(folder), "--span", "0", "--out", str(out)]) == 0
+    (row,) = json.loads(out.read_text())["rows"]
+    assert row["stage"] == 1 and row["next"] is None and row["success"] == [True]
+    assert "next: none" in capsys.readouterr().out
+
+    (tmp_path / "broken_metrics.json").write_text("{")
+    np.savez(tmp_path / "broken_knots.npz", k=np.zeros(3))
+    (tmp_path / "empty_metrics.json").write_text(json.dumps({"note": "no stages"}))
+    np.savez(tmp_path / "empty_knots.npz", k=np.zeros(3))
+    for bad in (
+        ["--run", str(tmp_path / "missing")],
+        ["--run", str(tmp_path / "broken")],
+        ["--run", str(tmp_path / "empty")],
+        ["--run", str(seed5), "--min-height", "0.3"],  # no solved stage that high
+        ["--run", str(seed5), "--min-height", "-1"],
+    ):
+        assert height_tolerance.main([*bad, "--out", str(out)]) == 2, bad
+        assert capsys.readouterr().err.startswith("error: ")
+
+
 def test_tuning_scene_edits(tmp_path):
     import mjx_curriculum as mc
     from benchmarks import tuning

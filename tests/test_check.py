@@ -420,7 +420,6 @@ def test_the_seed5_run_from_flat_ground_is_as_recorded(laikago):
     # The fast preset from flat ground, seed 5, one run to its end (docs/RESULTS.md): every box to
     # 0.2375 m solved, 0.10 m after a split; the 0.25 m box failed from the 0.20, 0.225 and 0.2375 m
     # jumps (twice beyond the goal, once astride the box), and a smaller step was under the minimum.
-    # Then the 0.25 m box once more from the 0.2375 m jump at population 1024: astride the box again.
     _, fitness = _fast_preset_fitness(laikago)
     name = "laikago_cpu_native_fast_preset_from_flat_seed5"
     saved = _result_json(f"{name}_config.json")
@@ -439,16 +438,35 @@ def test_the_seed5_run_from_flat_ground_is_as_recorded(laikago):
     assert float(failed[9].final_position[0, 0]) > goal_x + 0.25  # beyond the goal
     assert laikago.box_near_x < float(failed[11].final_position[0, 0]) < goal_x - 0.25  # astride
     assert all(s["check"]["replay"]["success"] for s in stages if s["success"])
-    wider = "laikago_cpu_native_1024_0.25m_from_seed5_0.2375m"
-    saved = _result_json(f"{wider}_config.json")
-    np.testing.assert_array_equal(
-        np.asarray(saved["initial_knots"], np.float32),
-        _result_knots(f"{name}_knots.npz", "curriculum_stage10_best_knots"),
-    )
-    run = _result_json(f"{wider}_metrics.json")["curriculum"]
-    assert run["population"] == 1024 and len(run["stages"]) == 1 and run["stages"][0]["generations"] == 100
-    m = _assert_stages_as_recorded(fitness, wider, run["stages"])[0]
-    assert laikago.box_near_x < float(m.final_position[0, 0]) < goal_x - 0.25
+    # Three more searches of the 0.25 m box from the 0.2375 m jump, none solved, each ending astride it:
+    # population 1024 (seed 5), 256 with seed 7, and 128 scored over two boxes within 10 mm of 0.25 m.
+    start = _result_knots(f"{name}_knots.npz", "curriculum_stage10_best_knots")
+    for other, population, generations, episodes in (
+        ("laikago_cpu_native_1024_0.25m_from_seed5_0.2375m", 1024, 100, 1),
+        ("laikago_cpu_native_256_0.25m_from_seed5_0.2375m_seed7", 256, 300, 1),
+        ("laikago_cpu_native_128x2_height0.01_0.25m_from_seed5_0.2375m", 128, 300, 2),
+    ):
+        saved = _result_json(f"{other}_config.json")
+        np.testing.assert_array_equal(np.asarray(saved["initial_knots"], np.float32), start)
+        assert saved["config"]["fitness_options"]["episodes"] == episodes
+        run = _result_json(f"{other}_metrics.json")["curriculum"]
+        assert run["population"] == population and len(run["stages"]) == 1
+        assert (
+            run["stages"][0]["generations"] == generations and run["stages"][0]["env"]["box_height"] == 0.25
+        )
+        m = _assert_stages_as_recorded(fitness, other, run["stages"])[0]
+        assert laikago.box_near_x < float(m.final_position[0, 0]) < goal_x - 0.25, other
+    # The jump polished over four boxes within 12.5 mm of 0.2375 m stands astride the box there (no
+    # jump left), and the 0.25 m search from it ends astride the 0.25 m box.
+    polish = "laikago_cpu_native_64x4_height0.0125_polish_0.2375m_then_0.25m_seed5"
+    log = _result_json(f"{polish}_log.json")
+    np.testing.assert_array_equal(_result_knots(f"{polish}_knots.npz", "start"), start)
+    for key, height, record in (("polished", 0.2375, log["polish"]), ("next_best", 0.25, log["next"])):
+        m = fitness.metrics(_result_knots(f"{polish}_knots.npz", key)[None], height)
+        assert not bool(m.success[0]) and not record["success"], key
+        assert float(m.utility[0]) == pytest.approx(record["best_utility"], rel=0.01), key
+        assert laikago.box_near_x < float(m.final_position[0, 0]) < goal_x - 0.25, key
+    assert not any(log["sweep_polished"]["success"]) and log["sweep_start"]["band_m"] == [0.0, 0.0]
 
 
 def test_the_gpu_baseline_at_population_4096_is_as_recorded(laikago):

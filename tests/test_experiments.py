@@ -267,6 +267,16 @@ def test_fast_preset_laikago_stage_starts_restarts_and_contact_limit():
     plain = _cli.resolve_config(parse(["--backend", "native"]), cheetah, mc)
     assert (plain.retime, plain.retime_failed, plain.restart_patience) == (0, False, None)
     assert not _cli.resolve_config(parse(["--no-retime-failed"]), laikago, mc).retime_failed
+    # The presets' switches can be turned either way.
+    assert config.stop_when_solved and not config.continue_on_failure
+    assert not _cli.resolve_config(parse(["--no-stop-when-solved"]), laikago, mc).stop_when_solved
+    assert _cli.resolve_config(parse(["--continue-on-failure"]), laikago, mc).continue_on_failure
+    quick = ["--preset", "quick", "--backend", "native"]
+    assert _cli.resolve_config(parse(quick), laikago, mc).continue_on_failure
+    assert not _cli.resolve_config(
+        parse([*quick, "--no-continue-on-failure"]), laikago, mc
+    ).continue_on_failure
+    assert _cli.resolve_config(parse([*quick, "--stop-when-solved"]), laikago, mc).stop_when_solved
     assert _cli.resolve_config(parse(["--retime-failed", "--retime", "2"]), cheetah, mc).retime_failed
     assert (plain.fitness_options.speed_penalty, plain.fitness_options.contact_penalty) == (0.0, 0.0)
     assert plain.split_failed == 0
