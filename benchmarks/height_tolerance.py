@@ -114,6 +114,17 @@ def _run_jumps(run: str, min_height: float) -> list[tuple[str, np.ndarray, float
     return jumps
 
 
+def _next_note(extra: dict) -> str:
+    """What the run's next stage did, for the printed row ("" for a ``--jump``)."""
+    if not extra:
+        return ""
+    nxt = extra["next"]
+    if nxt is None:
+        return "  next: none"
+    outcome = "solved" if nxt["success"] else "failed"
+    return f"  next: {nxt['box_m']:.4g} m {outcome} in {nxt['generations']}"
+
+
 def main(argv=None) -> int:
     p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("--task", default="laikago_jump", choices=mc.tasks.names())
@@ -183,17 +194,7 @@ def main(argv=None) -> int:
         r = mc.height_sweep(fitness, knots, h, offsets)
         marks = {round(o, 9): "S" if s else "." for o, s in zip(r["offsets_m"], r["success"], strict=True)}
         line = " ".join(f"{marks.get(round(o, 9), ' '):>6}" for o in offsets)
-        nxt = extra.get("next")
-        then = (
-            ""
-            if not extra
-            else "  next: none"
-            if nxt is None
-            else (
-                f"  next: {nxt['box_m']:.4g} m {'solved' if nxt['success'] else 'failed'} in {nxt['generations']}"
-            )
-        )
-        print(f"{h:5.3f} {' ' * 12}{line}  band {r['band_m']}{then}  {spec}", flush=True)
+        print(f"{h:5.3f} {' ' * 12}{line}  band {r['band_m']}{_next_note(extra)}  {spec}", flush=True)
         rows.append({"jump": spec, "height_m": h, **extra, **r})
     result = {
         "task": task.name,
