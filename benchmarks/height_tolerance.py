@@ -4,6 +4,7 @@
     python -m benchmarks.height_tolerance --jump runs/x/best_knots.npz:curriculum_stage2_best_knots@0.10 \\
         --span 0.03 --step 0.005 --out tolerance.json
     python -m benchmarks.height_tolerance --run runs/x --span 0.025 --step 0.0025 --out bands.json
+    python -m benchmarks.height_tolerance --run runs/x --knot-noise 0.1 0.01 0.001 --draws 256
 
 Each ``--jump FILE.npz:KEY@HEIGHT`` is one member's ``(N, action_dim)`` knots
 and the box height it was found on. Its knots are rolled out, in one batched
@@ -22,8 +23,15 @@ a checkpoint's progress record, with its ``stages`` at the top, is read too).
 Every solved curriculum stage on a box of ``--min-height`` or more (0.10 m)
 becomes a jump, and its row also says what the run's next stage, which
 started from that jump, did (``next``: its box, success and generations;
-``None`` for the last stage). Writes JSON (the machine, the options, one row
-per jump); asserts nothing.
+``None`` for the last stage).
+
+``--knot-noise SIGMA [SIGMA ...]`` also asks how far success reaches in the
+knots (``mjx_curriculum.knot_sweep``): each jump's knots plus SIGMA (rad) times
+``--draws`` standard normal draws (the same draws for every scale and jump,
+from ``--seed``) on its own box; the row's ``knot_noise`` holds the successes
+of each scale. A search can widen a jump only where its neighbours succeed too.
+
+Writes JSON (the machine, the options, one row per jump); asserts nothing.
 """
 
 from __future__ import annotations
@@ -34,6 +42,7 @@ import json
 import sys
 from pathlib import Path
 
+import jax
 import numpy as np
 
 import mjx_curriculum as mc
@@ -145,6 +154,15 @@ def main(argv=None) -> int:
     p.add_argument("--backend", default="native", choices=["native", "mjx"])
     p.add_argument("--preset", default="fast", help="the utility options and success test (fast)")
     p.add_argument("--num-points", type=int, default=None, help="N (default: from the knots)")
+    p.add_argument(
+        "--knot-noise",
+        type=float,
+        nargs="+",
+        help="also roll out each jump's knots plus SIGMA rad times --draws normal draws on its own box, "
+        "per SIGMA, and count the successes",
+    )
+    p.add_argument("--draws", type=int, default=256, help="with --knot-noise: draws per scale (256)")
+    p.add_argument("--seed", type=int, default=0, help="with --knot-noise: the draws' seed (0)")
     p.add_argument("--out", type=Path, default=Path(f"{_R}height_tolerance.json"))
     args = p.parse_args(argv)
 
@@ -156,6 +174,10 @@ def main(argv=None) -> int:
         return fail(f"--span must be >= 0, got {args.span}")
     if not (np.isfinite(args.step) and args.step > 0):
         return fail(f"--step must be > 0, got {args.step}")
+    if args.knot_noise is not None and not all(np.isfinite(s) and s >= 0 for s in args.knot_noise):
+        return fail(f"--knot-noise scales must be finite and >= 0, got {args.knot_noise}")
+    if args.draws < 1:
+        return fail(f"--draws must be >= 1, got {args.draws}")
     if args.preset not in PRESETS:
         return fail(f"unknown preset {args.preset!r}; valid presets: {', '.join(PRESETS)}")
     task = mc.tasks.get(args.task)
@@ -195,7 +217,13 @@ def main(argv=None) -> int:
         marks = {round(o, 9): "S" if s else "." for o, s in zip(r["offsets_m"], r["success"], strict=True)}
         line = " ".join(f"{marks.get(round(o, 9), ' '):>6}" for o in offsets)
         print(f"{h:5.3f} {' ' * 12}{line}  band {r['band_m']}{_next_note(extra)}  {spec}", flush=True)
-        rows.append({"jump": spec, "height_m": h, **extra, **r})
+        row = {"jump": spec, "height_m": h, **extra, **r}
+        if args.knot_noise is not None:
+            ks = mc.knot_sweep(jax.random.PRNGKey(args.seed), fitness, knots, h, args.knot_noise, args.draws)
+            counts = ", ".join(f"{s:g}: {c}" for s, c in zip(ks["sigmas"], ks["successes"], strict=True))
+            print(f"{'':5} knot noise, rad: successes of {args.draws}: {counts}", flush=True)
+            row["knot_noise"] = ks
+        rows.append(row)
     result = {
         "task": task.name,
         "backend": fitness.backend,
@@ -204,6 +232,9 @@ def main(argv=None) -> int:
         "max_body_contact_s": None if limit is None else float(limit),
         "span_m": args.span,
         "step_m": args.step,
+        "knot_noise": None
+        if args.knot_noise is None
+        else {"sigmas": args.knot_noise, "draws": args.draws, "seed": args.seed},
         "machine": machine_info(),
         "rows": rows,
     }

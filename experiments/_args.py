@@ -125,6 +125,13 @@ def build_parser(task_name: str, description: str) -> argparse.ArgumentParser:
     p.add_argument("--robust-score", help="mean (default) or quantile of a member's episode utilities")
     p.add_argument("--robust-quantile", type=float, help="the quantile for --robust-score quantile (0.25)")
     p.add_argument(
+        "--robust-gate",
+        action="store_true",
+        default=None,
+        help="also roll out the nominal episode and rank every member that fails it below every member "
+        "that passes it: widen a found jump without trading it for a better average that lands nowhere",
+    )
+    p.add_argument(
         "--no-check",
         action="store_true",
         help="skip the check of each stage's best (a replay in C MuJoCo and --check-episodes "

@@ -43,7 +43,8 @@ def _auto_backend(args, task, mc) -> str:
     if population is None:
         num_points = args.num_points or preset["num_points"]
         population = mc.default_population(num_points * task.action_dim)
-    return "mjx" if population * (args.episodes or 1) >= AUTO_MJX_MIN_ROLLOUTS else "native"
+    rollouts = (args.episodes or 1) + int(bool(args.robust_gate))
+    return "mjx" if population * rollouts >= AUTO_MJX_MIN_ROLLOUTS else "native"
 
 
 def resolve_task(args, task):
@@ -182,6 +183,7 @@ def _fitness_options(args, mc, defaults):
         "mass_noise": args.mass_noise,
         "robust_score": args.robust_score,
         "robust_quantile": args.robust_quantile,
+        "robust_gate": args.robust_gate,
         "sample": args.sample,
         "mjx_impl": args.mjx_impl,
     }
@@ -448,7 +450,9 @@ def main(task_name: str, description: str, argv=None) -> int:
         print(
             f"robust: {fo.episodes} episodes per member, box height +-{fo.height_noise} m, friction "
             f"+-{fo.friction_noise}, force +-{fo.force_noise}, torso mass +-{fo.mass_noise}; "
-            f"score {fo.robust_score}" + (f" {fo.robust_quantile}" if fo.robust_score == "quantile" else "")
+            f"score {fo.robust_score}"
+            + (f" {fo.robust_quantile}" if fo.robust_score == "quantile" else "")
+            + (", gated on the nominal episode's success" if fo.robust_gate else "")
         )
     if config.check is not None:
         ck = config.check
@@ -458,7 +462,7 @@ def main(task_name: str, description: str, argv=None) -> int:
             f"+-{ck.force_noise}, torso mass +-{ck.mass_noise}; seed {ck.seed})"
         )
     print(f"output {out}")
-    bar = ProgressBar(population * fo.episodes * task.num_steps * task.n_substeps)
+    bar = ProgressBar(population * mc.robust.rollouts_per_member(fo) * task.num_steps * task.n_substeps)
     curriculum = baseline = None
     resume = f"Resume with:\n  python -m experiments.{task_name} --out {out} --resume"
     stopper, restore = install_stopper(mc.request_stop, farewell=resume)

@@ -1,7 +1,7 @@
 """mjx_curriculum: curricular policy search for box jumping with MuJoCo-MJX and CMA-ES."""
 
 from mjx_curriculum import check, checkpoint, rbf, refine, retime, robust, tasks
-from mjx_curriculum.check import CheckConfig, height_sweep, make_check
+from mjx_curriculum.check import CheckConfig, height_sweep, knot_sweep, make_check
 from mjx_curriculum.config import STRATEGIES, CurriculumConfig, EnvAxis, default_population
 from mjx_curriculum.curriculum import request_stop, run_baseline, run_curriculum, stopped_result
 from mjx_curriculum.fitness import (
@@ -45,6 +45,7 @@ __all__ = [
     "default_population",
     "height_sweep",
     "interpolation_matrix",
+    "knot_sweep",
     "make_basis",
     "make_check",
     "make_fitness",

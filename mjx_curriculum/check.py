@@ -27,6 +27,9 @@ evaluation it repeats that evaluation's states exactly.
 same knots on a row of boxes around the one they were found on, one batched
 call. The curriculum's premise is that a stage's best is close to a solution of
 the next, taller stage; this measures how close (docs/RESULTS.md).
+:func:`knot_sweep` asks the same in the knots: how many Gaussian perturbations
+of a jump's knots, at each of a few scales, still succeed on its own box. A
+search can only widen a jump whose neighbours succeed too.
 """
 
 from __future__ import annotations
@@ -109,7 +112,13 @@ def make_check(
       call, compiled once; the environment is data.
     """
     nominal = dataclasses.replace(
-        options, episodes=1, height_noise=0.0, friction_noise=0.0, force_noise=0.0, mass_noise=0.0
+        options,
+        episodes=1,
+        height_noise=0.0,
+        friction_noise=0.0,
+        force_noise=0.0,
+        mass_noise=0.0,
+        robust_gate=False,
     )
     replay = None
     if config.replay:
@@ -218,16 +227,10 @@ def height_sweep(
       fail at ``height`` itself or 0 is not among the offsets).
     """
     task = fitness.task
-    k = np.asarray(knots)
-    if k.shape != fitness.knot_shape:
-        raise ValueError(f"knots must have shape {fitness.knot_shape}, got {k.shape}")
-    if not np.issubdtype(k.dtype, np.floating) or not np.all(np.isfinite(k)):
-        raise ValueError("knots must be finite floating-point numbers")
+    k = _one_member(fitness, knots, height)
     offs = np.asarray(offsets, np.float64)
     if offs.ndim != 1 or offs.size == 0 or not np.all(np.isfinite(offs)):
         raise ValueError(f"offsets must be a non-empty 1-D array of finite numbers, got {offsets!r}")
-    if not (np.isfinite(height) and 0.0 <= height <= task.max_box_height + 1e-9):
-        raise ValueError(f"height must be in [0, {task.max_box_height}] m, got {height}")
     offs = np.unique(np.round(offs, 9))  # arange's float noise, not nanometres, is dropped
     heights = height + offs
     keep = (heights >= -1e-12) & (heights <= task.max_box_height + 1e-9)
@@ -266,8 +269,81 @@ def height_sweep(
     }
 
 
+def knot_sweep(
+    key: jax.Array,
+    fitness: fitness_lib.Fitness,
+    knots: Any,
+    height: float,
+    sigmas: Any,
+    draws: int = 256,
+    env: EnvParams | None = None,
+) -> dict[str, Any]:
+    """How many perturbations of one jump's knots still succeed on its box.
+
+    For each scale ``sigma`` the knots plus ``sigma`` times ``draws`` standard
+    normal draws (the same draws for every scale, from ``key``: the scales
+    compare like with like) are rolled out on the box they were found on, all
+    scales in one call.
+
+    Args:
+      key: PRNG key; the only source of the draws.
+      fitness: the :class:`~mjx_curriculum.Fitness` that scores them.
+      knots: ``(N, action_dim)`` knots, one member, rad.
+      height: the box height, m.
+      sigmas: ``(S,)`` perturbation scales, rad (>= 0; 0 repeats the knots).
+      draws: D, perturbed members per scale (>= 1).
+      env: the other environment fields; its box height is replaced; default nominal.
+
+    Returns:
+      A dict of lists, one entry per scale in the given order: ``sigmas``,
+      ``successes`` (of D), ``median_utility``, ``best_utility``, and
+      ``draws`` (D).
+    """
+    k = _one_member(fitness, knots, height)
+    s = np.asarray(sigmas, np.float64)
+    if s.ndim != 1 or s.size == 0 or not np.all(np.isfinite(s) & (s >= 0)):
+        raise ValueError(f"sigmas must be a non-empty 1-D array of finite numbers >= 0, got {sigmas!r}")
+    if not (isinstance(draws, int) and not isinstance(draws, bool) and draws >= 1):
+        raise ValueError(f"draws must be an integer >= 1, got {draws!r}")
+    task = fitness.task
+    base = EnvParams() if env is None else EnvParams.of(env)
+    env = dataclasses.replace(base, box_height=float(min(height, task.max_box_height)))
+    task.check_env(env)
+    z = np.asarray(jax.random.normal(key, (draws, *k.shape), jnp.float32))
+    batch = (k[None, None] + s[:, None, None, None] * z[None]).reshape(-1, *k.shape)
+    m = _metrics_of(fitness)(jnp.asarray(batch, jnp.float32), env)
+    success = np.asarray(m.success).reshape(s.size, draws)
+    utility = np.asarray(m.utility, np.float64).reshape(s.size, draws)
+    return {
+        "sigmas": s.tolist(),
+        "draws": draws,
+        "successes": success.sum(axis=1).astype(int).tolist(),
+        "median_utility": np.median(utility, axis=1).tolist(),
+        "best_utility": utility.max(axis=1).tolist(),
+    }
+
+
+def _one_member(fitness: fitness_lib.Fitness, knots: Any, height: float) -> np.ndarray:
+    """``knots`` as one member's finite ``(N, action_dim)`` array; ``ValueError`` on them or ``height``."""
+    k = np.asarray(knots)
+    if k.shape != fitness.knot_shape:
+        raise ValueError(f"knots must have shape {fitness.knot_shape}, got {k.shape}")
+    if not np.issubdtype(k.dtype, np.floating) or not np.all(np.isfinite(k)):
+        raise ValueError("knots must be finite floating-point numbers")
+    top = fitness.task.max_box_height
+    if not (np.isfinite(height) and 0.0 <= height <= top + 1e-9):
+        raise ValueError(f"height must be in [0, {top}] m, got {height}")
+    return k
+
+
 @functools.lru_cache(maxsize=8)
 def _sweep_of(fitness: fitness_lib.Fitness):
     # One compiled sweep per fitness (by identity; the heights are data): another sweep of as many
     # heights does not compile again.
     return jax.jit(jax.vmap(lambda env, knots: fitness.metrics(knots[None], env), in_axes=(0, None)))
+
+
+@functools.lru_cache(maxsize=8)
+def _metrics_of(fitness: fitness_lib.Fitness):
+    # One compiled evaluation per fitness: another jump, box or scale of as many members reuses it.
+    return jax.jit(fitness.metrics)

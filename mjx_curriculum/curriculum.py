@@ -49,6 +49,7 @@ from mjx_curriculum import check as check_lib
 from mjx_curriculum import checkpoint as ckpt_lib
 from mjx_curriculum import fitness as fitness_lib
 from mjx_curriculum import retime as retime_lib
+from mjx_curriculum import robust as robust_lib
 from mjx_curriculum import search as search_lib
 from mjx_curriculum import tasks as tasks_lib
 from mjx_curriculum.config import ENV_FIELDS, STRATEGIES, CurriculumConfig, EnvAxis, default_population
@@ -398,7 +399,7 @@ def _run(
             progress_state,
             sum(s.generations for s in stage_results),
             search.population,
-            fitness.options.episodes,
+            robust_lib.rollouts_per_member(fitness.options),
             task.num_steps * task.n_substeps,
         ),
     )
@@ -584,7 +585,7 @@ def stopped_result(
         planned_stages=planned if run == "curriculum" else 1,
         stage_generations=config.generations * (1 if run == "curriculum" else planned + config.split_failed),
         rollout_steps=task.num_steps * task.n_substeps,
-        episodes=config.fitness_options.episodes,
+        episodes=robust_lib.rollouts_per_member(config.fitness_options),
     )
     if result.stopped is not None and "best_x" in carry:
         # The stage in flight's best member so far (its start until a generation beats it).

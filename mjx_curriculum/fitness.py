@@ -89,7 +89,10 @@ class EpisodeMetrics(NamedTuple):
     ``score`` ``(pop,)`` is the robust utility the search sees; ``utility``,
     ``success`` and ``diverged`` are ``(R, pop)``; ``success_rate`` ``(pop,)`` the
     fraction of episodes that pass the task's test; ``envs`` the R environments
-    (an ``EnvParams`` of ``(R,)`` leaves).
+    (an ``EnvParams`` of ``(R,)`` leaves). With ``robust_gate`` also the nominal
+    episode's ``nominal_utility`` and ``nominal_success`` ``(pop,)``, and
+    ``score`` is gated on the latter (``mjx_curriculum.robust.gate``); None
+    otherwise.
     """
 
     score: jax.Array
@@ -98,6 +101,8 @@ class EpisodeMetrics(NamedTuple):
     success_rate: jax.Array
     diverged: jax.Array
     envs: EnvParams
+    nominal_utility: jax.Array | None = None
+    nominal_success: jax.Array | None = None
 
 
 class _Acc(NamedTuple):
@@ -232,6 +237,12 @@ class Fitness:
         self.task.check_env(env)
         key = jax.random.PRNGKey(0) if key is None else key
         envs = robust.episode_envs(key, env, self.options, self.task.max_box_height)
+        gated = self.options.robust_gate
+        # The gate's nominal episode goes first, in the same batch of episodes.
+        run_envs = envs
+        if gated:
+            nominal = jax.tree.map(lambda x: jnp.asarray(x, jnp.float32)[None], env)
+            run_envs = jax.tree.map(lambda a, b: jnp.concatenate([a, b]), nominal, envs)
         ctrl, bad_knots, mesh, pop = self._controls(knots)
 
         def episode(e: EnvParams) -> Metrics:
@@ -239,20 +250,30 @@ class Fitness:
             return self._finish(acc._replace(bad=acc.bad | bad_knots), final_qpos, None)
 
         if self.backend == "mjx":
-            per = jax.vmap(episode)(envs)
+            per = jax.vmap(episode)(run_envs)
         else:  # one host callback per episode, each the whole population on every core
-            runs = [episode(jax.tree.map(lambda x, r=r: x[r], envs)) for r in range(self.options.episodes)]
+            count = robust.rollouts_per_member(self.options)
+            runs = [episode(jax.tree.map(lambda x, r=r: x[r], run_envs)) for r in range(count)]
             per = jax.tree.map(lambda *xs: jnp.stack(xs), *runs)
         utility, success, diverged = per.utility, per.success, per.diverged
         if mesh is not None:
             utility, success, diverged = (x[:, :pop] for x in (utility, success, diverged))
+        nominal_utility = nominal_success = None
+        if gated:
+            nominal_utility, nominal_success = utility[0], success[0]
+            utility, success, diverged = utility[1:], success[1:], diverged[1:]
+        score = robust.aggregate(utility, self.options)
+        if gated:
+            score = robust.gate(score, nominal_utility, nominal_success)
         return EpisodeMetrics(
-            score=robust.aggregate(utility, self.options),
+            score=score,
             utility=utility,
             success=success,
             success_rate=jnp.mean(success.astype(jnp.float32), axis=0),
             diverged=diverged,
             envs=envs,
+            nominal_utility=nominal_utility,
+            nominal_success=nominal_success,
         )
 
     def _active_mesh(self) -> Mesh | None:
@@ -385,7 +406,7 @@ class Fitness:
             model = tasks_lib.with_env(_warp.model(task.mj_model), env, task)
             # Contact room for every world of the call: the R episodes are vmapped around this (a
             # caller's own vmap around the fitness is not counted: Warp would report an overflow).
-            data0 = _warp.data(task.mj_model, ctrl.shape[0] * self.options.episodes)
+            data0 = _warp.data(task.mj_model, ctrl.shape[0] * robust.rollouts_per_member(self.options))
         else:
             model = tasks_lib.with_env(task.mjx_model, env, task)
             data0 = mjx.make_data(model)

@@ -72,6 +72,10 @@ class FitnessOptions:
       robust_score: ``"mean"`` or ``"quantile"`` of a member's R utilities.
       robust_quantile: the quantile for ``robust_score="quantile"``, in [0, 1]
         (0 is the worst episode).
+      robust_gate: also roll out the nominal episode and rank every member that
+        fails its test below every member that passes it
+        (``mjx_curriculum.robust.gate``): a robust search that keeps a found jump
+        while it widens it. Needs perturbed episodes.
       gradient_window: MJX: cut the gradient through the physics state every
         this many control steps (truncated backpropagation through time, for
         ``jax.grad`` over long contact-rich episodes); values are unchanged.
@@ -105,6 +109,7 @@ class FitnessOptions:
     mass_noise: float = 0.0
     robust_score: Literal["mean", "quantile"] = "mean"
     robust_quantile: float = 0.25
+    robust_gate: bool = False
     gradient_window: int | None = None
     mjx_impl: Literal["jax", "warp"] = "jax"
 
@@ -139,6 +144,10 @@ class FitnessOptions:
             raise ValueError(f"robust_score must be one of {robust.SCORES}, got {self.robust_score!r}")
         if not (np.isfinite(self.robust_quantile) and 0 <= self.robust_quantile <= 1):
             raise ValueError(f"robust_quantile must be in [0, 1], got {self.robust_quantile}")
+        if not isinstance(self.robust_gate, bool):
+            raise ValueError(f"robust_gate must be True or False, got {self.robust_gate!r}")
+        if self.robust_gate and robust.is_nominal(self):
+            raise ValueError("robust_gate needs perturbed episodes (episodes > 1 or a noise scale > 0)")
         if self.gradient_window is not None and (
             not isinstance(self.gradient_window, int) or self.gradient_window < 1
         ):

@@ -226,7 +226,7 @@ class CurriculumResult:
           planned_stages: the configured stages.
           stage_generations: a stage's generation budget (the baseline's: its whole budget).
           rollout_steps: physics steps of one rollout (``task.num_steps * task.n_substeps``).
-          episodes: rollouts per member (``FitnessOptions.episodes``).
+          episodes: rollouts per member (``robust.rollouts_per_member``: R, plus the gate's nominal one).
         """
         stages = [StageResult.from_json(s) for s in progress["stages"]]
         stopped = None

@@ -7,6 +7,14 @@ each member out in R perturbed copies of the environment, in the same call
 (population x R rollouts: the width a GPU has to spare), and scores it by the
 mean or a lower quantile of the R utilities.
 
+With ``robust_gate=True`` the fitness also rolls out the nominal episode and
+ranks every member that fails the nominal test below every member that passes
+it: the score of a passing member is its robust score, that of a failing one
+its nominal utility plus ``GATE_OFFSET``. The search then widens a found jump
+without trading it for a motion that fares better on average and succeeds
+nowhere (an averaged score can prefer a stable pose astride the box to a jump
+that lands on one box height only: docs/RESULTS.md).
+
 Each episode's environment is the nominal one with, independently per episode,
 drawn uniformly from ``[-1, 1]`` times the option's scale:
 
@@ -28,10 +36,21 @@ import numpy as np
 
 from mjx_curriculum.tasks import EnvParams
 
-__all__ = ["aggregate", "episode_envs", "is_nominal", "validate_noise"]
+__all__ = [
+    "GATE_OFFSET",
+    "aggregate",
+    "episode_envs",
+    "gate",
+    "is_nominal",
+    "rollouts_per_member",
+    "validate_noise",
+]
 
 SCORES = ("mean", "quantile")
 NOISE_FIELDS = ("height_noise", "friction_noise", "force_noise", "mass_noise")
+# Added to the nominal utility of a member that fails the nominal test (robust_gate). Utilities of
+# rollouts that run are above -1e4 (20 states at < 500 m each); a diverged one is DIVERGED_UTILITY.
+GATE_OFFSET = -1.0e6
 
 
 def validate_noise(options, prefix: str = "") -> None:
@@ -47,6 +66,11 @@ def validate_noise(options, prefix: str = "") -> None:
 def is_nominal(options) -> bool:
     """True when ``options`` ask for the single unperturbed episode (the paper's fitness)."""
     return options.episodes == 1 and not any(getattr(options, name) for name in NOISE_FIELDS)
+
+
+def rollouts_per_member(options) -> int:
+    """Rollouts one fitness call runs per member: the R episodes, and the nominal one with ``robust_gate``."""
+    return options.episodes + int(options.robust_gate)
 
 
 def episode_envs(key: jax.Array, env: EnvParams, options, max_box_height: float) -> EnvParams:
@@ -85,3 +109,14 @@ def aggregate(utility: jax.Array, options) -> jax.Array:
         return jnp.mean(utility, axis=0)
     # "lower": an observed utility, never an interpolation between a diverged one and a valid one.
     return jnp.quantile(utility, options.robust_quantile, axis=0, method="lower")
+
+
+def gate(score: jax.Array, nominal_utility: jax.Array, nominal_success: jax.Array) -> jax.Array:
+    """The gated score ``(pop,)``: ``score`` where the nominal episode passes, else ``nominal_utility + GATE_OFFSET``.
+
+    Ranks every member that fails the nominal test below every member that passes
+    it (unless a passing member's perturbed episode diverged, which drags its
+    mean to ``DIVERGED_UTILITY`` scale); among the failing ones, by the nominal
+    utility, as the nominal search would.
+    """
+    return jnp.where(nominal_success, score, nominal_utility + GATE_OFFSET)

@@ -259,4 +259,6 @@ def episode_summary(search: Search, knots: np.ndarray, env: EnvParams, seed: int
         return {}
     key = jax.random.fold_in(jax.random.PRNGKey(seed), 1_000_000 + stage)  # held out: not the search's draw
     em = search.evaluate_episodes(jnp.asarray(knots)[None], env, key)
-    return {"robust_utility": float(em.score[0]), "success_rate": float(em.success_rate[0])}
+    # The perturbed episodes' aggregate, without robust_gate's offset: the stage's success says the rest.
+    score = robust_lib.aggregate(em.utility, search.fitness.options)
+    return {"robust_utility": float(score[0]), "success_rate": float(em.success_rate[0])}

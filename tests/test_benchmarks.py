@@ -308,6 +308,13 @@ def test_height_tolerance_tiny(tmp_path, capsys):
     assert row["success"] == [False, True, False]  # the vault succeeds on its own box only
     assert row["band_m"] == [0.0, 0.0]
     assert "  .      S      .  band [0.0, 0.0]" in capsys.readouterr().out
+    assert result["knot_noise"] is None and "knot_noise" not in row
+    # --knot-noise: the jump's own knots succeed, none of 4 draws at 0.1 rad does.
+    assert height_tolerance.main([*args, "--knot-noise", "0", "0.1", "--draws", "4"]) == 0
+    result = json.loads(out.read_text())
+    assert result["knot_noise"] == {"sigmas": [0.0, 0.1], "draws": 4, "seed": 0}
+    assert result["rows"][0]["knot_noise"]["successes"] == [4, 0]
+    assert "successes of 4: 0: 4, 0.1: 0" in capsys.readouterr().out
     knots = tmp_path / "k.npz"
     np.savez(knots, k=np.zeros((20, 5), np.float32))
     for bad in (
@@ -319,6 +326,8 @@ def test_height_tolerance_tiny(tmp_path, capsys):
         ["--jump", f"{vault}@0.4", "--step", "0"],
         ["--jump", f"{vault}@0.4", "--span", "-1"],
         ["--jump", f"{vault}@0.4", "--preset", "nope"],
+        ["--jump", f"{vault}@0.4", "--knot-noise", "-0.1"],
+        ["--jump", f"{vault}@0.4", "--knot-noise", "0.1", "--draws", "0"],
         ["--task", "half_cheetah_jump"],  # no default jumps for the cheetah
     ):
         assert height_tolerance.main([*bad, "--out", str(out)]) == 2, bad

@@ -238,6 +238,97 @@ def test_height_sweep_finds_how_far_a_jump_reaches_in_box_height(laikago, count_
     assert min(r["body_contact_time_s"][:2] + r["body_contact_time_s"][3:]) > 1.0
 
 
+def test_knot_sweep_counts_the_perturbed_knots_that_still_succeed(laikago, count_compiles):
+    # Seed 5's 0.2375 m jump (docs/RESULTS.md): its own knots succeed; none of 8 draws at 0.1 rad do.
+    _, fitness = _fast_preset_fitness(laikago)
+    knots = _result_knots(
+        "laikago_cpu_native_fast_preset_from_flat_seed5_knots.npz", "curriculum_stage10_best_knots"
+    )
+    key = jax.random.PRNGKey(0)
+    r = mc.knot_sweep(key, fitness, knots, 0.2375, [0.0, 0.1], draws=8)
+    assert r["sigmas"] == [0.0, 0.1] and r["draws"] == 8
+    assert r["successes"] == [8, 0]
+    plain = float(fitness.metrics(jnp.asarray(knots)[None], 0.2375).utility[0])
+    assert r["median_utility"][0] == pytest.approx(plain, abs=1e-4) and r["best_utility"][1] < plain
+    # The draws come from the key alone, the same for every scale: a scale given twice repeats itself;
+    # the same call again compiles nothing.
+    with count_compiles() as compiles:
+        again = mc.knot_sweep(key, fitness, knots, 0.2375, [0.1, 0.0], draws=8)
+    assert compiles.count == 0
+    assert again["successes"] == [0, 8] and again["best_utility"][0] == r["best_utility"][1]
+    other = mc.knot_sweep(jax.random.PRNGKey(1), fitness, knots, 0.2375, [0.0, 0.1], draws=8)
+    assert other["best_utility"][1] != r["best_utility"][1]
+    for kwargs, match in (
+        (dict(sigmas=[-0.1]), "sigmas"),
+        (dict(sigmas=[]), "sigmas"),
+        (dict(draws=0), "draws"),
+        (dict(height=0.9), "height"),
+        (dict(knots=knots[:, :5]), "shape"),
+        (dict(knots=np.full_like(knots, np.nan)), "finite"),
+    ):
+        call = dict(knots=knots, height=0.2375, sigmas=[0.1], draws=2) | kwargs
+        with pytest.raises(ValueError, match=match):
+            mc.knot_sweep(key, fitness, call["knots"], call["height"], call["sigmas"], call["draws"])
+
+
+def test_the_knot_noise_bands_are_as_recorded(laikago):
+    # benchmarks/results/knot_noise_laikago_fast_preset_runs_cpu.json (docs/RESULTS.md): seed 3's
+    # 0.15 m jump keeps succeeding under knot noise, seed 5's 0.2375 m jump has no succeeding
+    # neighbour even at 1 mrad. The draws do not depend on the scales asked for, so two suffice.
+    _, fitness = _fast_preset_fitness(laikago)
+    record = _result_json("knot_noise_laikago_fast_preset_runs_cpu.json")
+    assert record["knot_noise"] == {"sigmas": [0.1, 0.03, 0.01, 0.003, 0.001], "draws": 128, "seed": 0}
+    rows = {(r["run"].rsplit("/", 1)[-1], r["height_m"]): r for r in record["rows"]}
+    cases = (
+        ("laikago_native_fast_preset_from_flat_seed3", 0.15, 3),
+        ("laikago_cpu_native_fast_preset_from_flat_seed5", 0.2375, 10),
+    )
+    for run, height, stage in cases:
+        row = rows[(run, height)]
+        assert row["stage"] == stage
+        knots = _result_knots(f"{run}_knots.npz", f"curriculum_stage{stage}_best_knots")
+        r = mc.knot_sweep(jax.random.PRNGKey(0), fitness, knots, height, [0.1, 0.001], draws=128)
+        recorded = row["knot_noise"]["successes"]
+        assert r["successes"] == [recorded[0], recorded[4]], run
+    assert rows[cases[0][:2]]["knot_noise"]["successes"][4] == 125
+    assert rows[cases[1][:2]]["knot_noise"]["successes"] == [0, 0, 0, 0, 0]
+
+
+def test_the_gated_polishes_are_as_recorded(laikago):
+    # docs/RESULTS.md, "a gated robust polish": seed 5's 0.2375 m jump came back unchanged; seed 0's
+    # 0.20 m jump came back a better jump on more of the taller boxes, and the 0.25 m stage from it
+    # ended astride the box.
+    _, fitness = _fast_preset_fitness(laikago)
+    seed5 = _result_json("laikago_cpu_native_64x4_gated_polish_0.2375m_seed5_log.json")
+    assert seed5["polish"]["unchanged"] and seed5["polish"]["success"] and seed5["next"] is None
+    name = "laikago_cpu_native_64x4_gated_polish_0.20m_then_0.25m_seed0"
+    log = _result_json(f"{name}_log.json")
+    assert log["polish_config"]["fitness_options"]["robust_gate"]
+    assert (log["polish_config"]["sigma"], log["polish_config"]["population"]) == (0.003, 64)
+    with np.load(RESULTS / f"{name}_knots.npz") as z:
+        start, polished, next_best = (z[k].astype(np.float32) for k in ("start", "polished", "next_best"))
+    np.testing.assert_array_equal(
+        start,
+        _result_knots(
+            "laikago_cpu_native_fast_preset_from_flat_seed0_knots.npz", "curriculum_stage4_best_knots"
+        ),
+    )
+    offsets = log["sweep_polished"]["offsets_m"]
+    for knots, key in ((start, "sweep_start"), (polished, "sweep_polished")):
+        r = mc.height_sweep(fitness, knots, 0.20, offsets)
+        assert r["success"] == log[key]["success"], key
+    taller = [sum(log[k]["success"][11:]) for k in ("sweep_start", "sweep_polished")]
+    assert taller == [2, 3]
+    m = fitness.metrics(jnp.asarray(polished)[None], 0.20)
+    assert bool(m.success[0]) and float(m.utility[0]) == pytest.approx(
+        log["polish"]["best_utility"], abs=1e-4
+    )
+    after = fitness.metrics(jnp.asarray(next_best)[None], 0.25)
+    assert not bool(after.success[0]) and log["next"]["success"] is False
+    assert float(after.utility[0]) == pytest.approx(log["next"]["best_utility"], abs=1e-4)
+    assert 0.4 < float(after.goal_distance[0]) < 0.6  # astride the box (filmstrip)
+
+
 def _fast_preset_fitness(laikago):
     """The Laikago's task and native fitness under the fast preset's utility and success test."""
     from experiments.presets import PRESETS, task_preset

@@ -125,6 +125,7 @@ def test_cheetah_command_runs(tmp_path):
         (["--split-min-step", "-0.01"], "split_min_step"),
         (["--speed-penalty", "-2"], "speed_penalty"),
         (["--mjx-impl", "cuda"], "invalid choice"),
+        (["--robust-gate"], "robust_gate needs perturbed episodes"),
     ],
 )
 def test_bad_input_exits_2_with_one_line(tmp_path, capsys, extra, message):
@@ -282,6 +283,11 @@ def test_fast_preset_laikago_stage_starts_restarts_and_contact_limit():
     assert plain.split_failed == 0
     assert _cli.resolve_config(parse(["--split-failed", "3"]), laikago, mc).split_failed == 3
     assert plain.split_min_step == 0.0
+    assert not config.fitness_options.robust_gate
+    gated = _cli.resolve_config(
+        parse(["--episodes", "4", "--height-noise", "0.01", "--robust-gate"]), laikago, mc
+    )
+    assert gated.fitness_options.robust_gate and gated.fitness_options.episodes == 4
     assert _cli.resolve_config(parse(["--split-min-step", "0.025"]), laikago, mc).split_min_step == 0.025
     assert _cli.resolve_config(parse(["--split-min-step", "0"]), laikago, mc).split_min_step == 0.0
     # 0 switches the preset's stage-start retiming and restarts off.

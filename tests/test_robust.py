@@ -86,9 +86,53 @@ def test_aggregate_is_the_mean_or_an_observed_lower_quantile():
     np.testing.assert_array_equal(robust.aggregate(u, worst), [-4.0, -1e10])
 
 
+def test_gate_ranks_every_nominal_failure_below_every_pass():
+    score = jnp.array([-40.0, -60.0, -20.0, -1e10])
+    nominal = jnp.array([-10.0, -30.0, -15.0, -25.0])
+    passed = jnp.array([False, True, False, True])
+    gated = np.asarray(robust.gate(score, nominal, passed))
+    np.testing.assert_allclose(gated, [-10.0 + robust.GATE_OFFSET, -60.0, -15.0 + robust.GATE_OFFSET, -1e10])
+    # The pass ranks first although two failures have the better nominal and robust scores; the
+    # failures keep their nominal order; a pass whose episode diverged ranks last.
+    assert list(np.argsort(-gated)) == [1, 0, 2, 3]
+
+
+@pytest.mark.parametrize("backend", ["native", "mjx"])
+def test_gated_score_is_the_robust_score_of_nominal_passes(short_cheetah, knots, backend):
+    # A test these knots can pass on flat ground: the torso's farthest distance from the goal over the
+    # end window (the whole short episode) decides it, 2.62 to 2.75 m for these four members.
+    task = dataclasses.replace(
+        short_cheetah,
+        success_radius=2.66,
+        clearance=-100.0,
+        upright_angle=np.pi,
+        max_tilt=np.pi,
+        settle_speed=1e3,
+    )
+    plain = mc.make_fitness(task, 20, backend, **ROBUST)
+    gated = mc.make_fitness(task, 20, backend, **ROBUST, robust_gate=True)
+    nominal = mc.make_fitness(task, 20, backend).metrics(knots, 0.0)
+    key = jax.random.PRNGKey(4)
+    a = jax.jit(plain.episode_metrics)(knots, 0.0, key)
+    b = jax.jit(gated.episode_metrics)(knots, 0.0, key)
+    assert a.nominal_utility is None and b.nominal_utility.shape == (4,)
+    # The perturbed episodes are the ungated ones; the extra episode is the nominal one.
+    np.testing.assert_array_equal(a.envs.box_height, b.envs.box_height)
+    np.testing.assert_allclose(b.utility, a.utility, rtol=1e-6)
+    np.testing.assert_allclose(b.nominal_utility, nominal.utility, rtol=1e-6)
+    np.testing.assert_array_equal(b.nominal_success, nominal.success)
+    passed = np.asarray(nominal.success)
+    assert 0 < passed.sum() < 4, passed  # both branches of the gate are exercised
+    expected = np.where(passed, a.score, np.asarray(nominal.utility) + robust.GATE_OFFSET)
+    np.testing.assert_allclose(b.score, expected, rtol=1e-6)
+    np.testing.assert_allclose(jax.jit(gated.__call__)(knots, 0.0, key), b.score, rtol=1e-6)
+
+
 @pytest.mark.parametrize(
     "kwargs, match",
     [
+        (dict(robust_gate=True), "robust_gate needs perturbed episodes"),
+        (dict(episodes=2, robust_gate="yes"), "robust_gate"),
         (dict(episodes=0), "episodes"),
         (dict(episodes=2.5), "episodes"),
         (dict(height_noise=-0.1), "height_noise"),
@@ -153,6 +197,28 @@ def test_curriculum_with_perturbed_episodes(short_cheetah, compiled_names):
         best = fitness(jnp.asarray(s.best_knots)[None], mc.EnvParams(**envs), key)
         assert float(best[0]) >= float(start[0]) - 1e-4
     assert r.env_steps == 3 * 2 * 6 * 2 * short_cheetah.num_steps * short_cheetah.n_substeps
+
+
+def test_gated_curriculum_counts_the_nominal_rollout_and_checks_its_stages(short_cheetah):
+    options = mc.FitnessOptions(episodes=2, height_noise=0.02, robust_gate=True)
+    config = mc.CurriculumConfig(
+        heights=(0.0, 0.05),
+        generations=2,
+        population=6,
+        backend="native",
+        seed=4,
+        continue_on_failure=True,
+        fitness_options=options,
+        check=mc.CheckConfig(episodes=2),  # the check's own fitness is the nominal one, ungated
+    )
+    r = mc.run_curriculum(short_cheetah, config)
+    assert robust.rollouts_per_member(options) == 3
+    assert r.env_steps == 2 * 2 * 6 * 3 * short_cheetah.num_steps * short_cheetah.n_substeps
+    for s in r.stages:
+        # The report's robust utility is the perturbed episodes' mean, without the gate's offset.
+        assert s.robust_utility > robust.GATE_OFFSET / 2 and 0.0 <= s.success_rate <= 1.0
+        assert s.check["replay"]["utility"] == s.best_utility
+    assert mc.CurriculumConfig.from_dict(config.to_dict()) == config
 
 
 def test_tilt_penalty_charges_only_past_the_limit(short_laikago):
