@@ -91,8 +91,13 @@ def test_contact_time_penalty_and_test(box_under_trunk, backend):
     task = box_under_trunk
     knots = jnp.zeros((3, 20, 6)).at[1].set(0.3).at[2].set(-0.3)
     plain = mc.make_fitness(task, 20, backend)
+    strict = dataclasses.replace(task, max_body_contact=0.1)
+    # One compile per fitness: the box height is data, not a constant of the program.
+    strict_fitness = mc.make_fitness(strict, 20, backend)
+    plain_metrics = jax.jit(lambda k, h: plain.metrics(k, h, trajectory=True))
+    strict_metrics = jax.jit(lambda k, h: strict_fitness.metrics(k, h, trajectory=True))
     for h, touched in ((0.30, False), (0.41, True)):
-        m = jax.jit(lambda k, h=h: plain.metrics(k, h, trajectory=True))(knots)
+        m = plain_metrics(knots, h)
         gap = np.asarray(task.body_box_gap(m.trajectory, h))
         counted = np.sum(gap <= tasks_lib.BODY_CONTACT_GAP, axis=1) * task.control_dt
         np.testing.assert_allclose(m.body_contact_time, counted, atol=1e-6)
@@ -104,8 +109,7 @@ def test_contact_time_penalty_and_test(box_under_trunk, backend):
         if backend == "native":
             pen = mc.make_fitness(task, 20, backend, contact_penalty=5.0)
             np.testing.assert_allclose(pen(knots, h), np.asarray(m.utility) - 5.0 * counted, rtol=1e-6)
-        strict = dataclasses.replace(task, max_body_contact=0.1)
-        sm = mc.make_fitness(strict, 20, backend).metrics(knots, h, trajectory=True)
+        sm = strict_metrics(knots, h)
         np.testing.assert_array_equal(sm.success, counted <= 0.1 + 1e-6)
         np.testing.assert_array_equal(sm.success, strict.trajectory_success(sm.trajectory, h))
         assert bool(m.success[0])  # the untested default passes every member here

@@ -47,7 +47,7 @@ def test_episodes_are_deterministic_per_key(robust_fitness, knots):
 def test_each_episode_is_the_nominal_fitness_in_its_environment(robust_fitness, knots):
     fitness, episodes = robust_fitness
     em = episodes(knots, 0.2, jax.random.PRNGKey(3))
-    nominal = mc.make_fitness(fitness.task, 20, fitness.backend)
+    nominal = jax.jit(mc.make_fitness(fitness.task, 20, fitness.backend).__call__)  # one compile
     for r in range(3):
         env = mc.EnvParams(
             *(float(getattr(em.envs, f)[r]) for f in ("box_height", "friction_scale", "force_scale"))
@@ -111,7 +111,7 @@ def test_gated_score_is_the_robust_score_of_nominal_passes(short_cheetah, knots,
     )
     plain = mc.make_fitness(task, 20, backend, **ROBUST)
     gated = mc.make_fitness(task, 20, backend, **ROBUST, robust_gate=True)
-    nominal = mc.make_fitness(task, 20, backend).metrics(knots, 0.0)
+    nominal = jax.jit(mc.make_fitness(task, 20, backend).metrics)(knots, 0.0)
     key = jax.random.PRNGKey(4)
     a = jax.jit(plain.episode_metrics)(knots, 0.0, key)
     b = jax.jit(gated.episode_metrics)(knots, 0.0, key)
