@@ -560,6 +560,32 @@ def test_the_seed5_run_from_flat_ground_is_as_recorded(laikago):
     assert not any(log["sweep_polished"]["success"]) and log["sweep_start"]["band_m"] == [0.0, 0.0]
 
 
+def test_the_seed4_run_from_flat_ground_is_as_recorded(laikago):
+    # The fast preset from flat ground, seed 4, one run to its end (docs/RESULTS.md): every box to
+    # 0.275 m solved, the 0.15 and 0.20 m boxes after splits (the 0.20 m one through 0.1625 and
+    # 0.175 m); then the 0.30 m box and the 0.2875 m step below it failed, and a smaller step was
+    # under the minimum. Every failure ends on the box or astride it, short of the goal.
+    _, fitness = _fast_preset_fitness(laikago)
+    name = "laikago_cpu_native_fast_preset_from_flat_seed4"
+    saved = _result_json(f"{name}_config.json")
+    assert saved["preset"] == "fast" and saved["config"]["seed"] == 4 and saved["initial_knots"] is None
+    record = _result_json(f"{name}_metrics.json")["curriculum"]
+    stages = record["stages"]
+    heights = [s["env"]["box_height"] for s in stages]
+    np.testing.assert_allclose(
+        heights, [0.0, 0.05, 0.1, 0.15, 0.125, 0.15, 0.2, 0.175, 0.1625, 0.175, 0.2, 0.25, 0.275, 0.3, 0.2875]
+    )
+    planned = [0, 1, 2, 3, None, 3, 4, None, None, None, 4, 5, 6, 7, None]  # None: inserted
+    assert [s["planned"] for s in stages] == planned
+    assert record["failed_stage"] == 13 and not record["solved"] and record["stopped"] is None
+    assert [s["index"] for s in stages if not s["success"]] == [3, 6, 7, 13, 14]
+    failed = _assert_stages_as_recorded(fitness, name, stages)
+    for i, m in failed.items():
+        assert laikago.box_near_x < float(m.final_position[0, 0]) < laikago.goal_position[0] - 0.25, i
+    assert all(s["check"]["replay"]["success"] for s in stages if s["success"])
+    assert stages[4]["generations"] == 0  # the 0.125 m box: solved by the retimed 0.10 m jump
+
+
 def test_the_gpu_baseline_at_population_4096_is_as_recorded(laikago):
     # Direct CMA-ES on the 0.40 m box at population 4096 on one H100, stopped at generation 70
     # (docs/RESULTS.md): its best, scored by MJX in float32 on the GPU, is a calm stance with the
