@@ -329,6 +329,45 @@ def test_the_gated_polishes_are_as_recorded(laikago):
     assert 0.4 < float(after.goal_distance[0]) < 0.6  # astride the box (filmstrip)
 
 
+def test_the_gated_polish_of_seed4s_jump_and_the_steps_after_it_are_as_recorded(laikago):
+    # docs/RESULTS.md, "a gated polish, then smaller steps": seed 4's run stopped after its 0.275 m
+    # jump; polished there, the jump succeeds on boxes up to 0.285 m (from 0.28 m), and from it the
+    # 0.2875 m box is solved by the retimed start alone and the 0.30 m box after 150 generations.
+    _, fitness = _fast_preset_fitness(laikago)
+    name = "laikago_cpu_native_64x4_gated_polish_0.275m_then_0.2875_0.30m_seed4"
+    log = _result_json(f"{name}_log.json")
+    assert log["polish_config"]["fitness_options"]["robust_gate"] and not log["polish"]["unchanged"]
+    assert (log["polish_config"]["sigma"], log["polish_config"]["population"]) == (0.003, 64)
+    assert log["next_config"]["heights"] == [0.2875, 0.3] and log["next_config"]["split_failed"] == 0
+    with np.load(RESULTS / f"{name}_knots.npz") as z:
+        start, polished, at_02875, at_030 = (
+            z[k].astype(np.float32)
+            for k in ("start", "polished", "next_stage0_best_knots", "next_stage1_best_knots")
+        )
+    np.testing.assert_array_equal(
+        start,
+        _result_knots(
+            "laikago_cpu_native_fast_preset_from_flat_seed4_knots.npz", "curriculum_stage12_best_knots"
+        ),
+    )
+    offsets = log["sweep_start"]["offsets_m"]
+    for knots, key in ((start, "sweep_start"), (polished, "sweep_polished")):
+        r = mc.height_sweep(fitness, knots, 0.275, offsets)
+        assert r["success"] == log[key]["success"], key
+    assert [log[k]["band_m"] for k in ("sweep_start", "sweep_polished")] == [[-0.025, 0.005], [-0.025, 0.01]]
+    for knots, height, record in (
+        (polished, 0.275, log["polish"]),
+        (at_02875, 0.2875, log["next"][0]),
+        (at_030, 0.30, log["next"][1]),
+    ):
+        m = fitness.metrics(jnp.asarray(knots)[None], height)
+        assert bool(m.success[0]) and record["success"], height
+        assert float(m.utility[0]) == pytest.approx(record["best_utility"], rel=0.01), height
+        assert float(m.body_contact_time[0]) == 0.0, height
+    assert [s["generations"] for s in log["next"]] == [0, 150]
+    assert all(s["check"]["replay"]["success"] for s in log["next"])
+
+
 def _fast_preset_fitness(laikago):
     """The Laikago's task and native fitness under the fast preset's utility and success test."""
     from experiments.presets import PRESETS, task_preset
