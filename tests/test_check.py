@@ -294,6 +294,24 @@ def test_the_knot_noise_bands_are_as_recorded(laikago):
     assert rows[cases[1][:2]]["knot_noise"]["successes"] == [0, 0, 0, 0, 0]
 
 
+def _gated_polish_record(fitness, name, run, stage, height):
+    """A gated polish's log and knots; its start is the from-flat ``run``'s ``stage`` best, and both
+    the start and the polished jump give the recorded box sweep around ``height`` again."""
+    log = _result_json(f"{name}_log.json")
+    assert log["polish_config"]["fitness_options"]["robust_gate"]
+    assert (log["polish_config"]["sigma"], log["polish_config"]["population"]) == (0.003, 64)
+    with np.load(RESULTS / f"{name}_knots.npz") as z:
+        knots = {k: z[k].astype(np.float32) for k in z.files}
+    start = _result_knots(
+        f"laikago_cpu_native_fast_preset_from_flat_{run}_knots.npz", f"curriculum_stage{stage}_best_knots"
+    )
+    np.testing.assert_array_equal(knots["start"], start)
+    for key in ("start", "polished"):
+        r = mc.height_sweep(fitness, knots[key], height, log[f"sweep_{key}"]["offsets_m"])
+        assert r["success"] == log[f"sweep_{key}"]["success"], key
+    return log, knots
+
+
 def test_the_gated_polishes_are_as_recorded(laikago):
     # docs/RESULTS.md, "a gated robust polish": seed 5's 0.2375 m jump came back unchanged; seed 0's
     # 0.20 m jump came back a better jump on more of the taller boxes, and the 0.25 m stage from it
@@ -302,21 +320,8 @@ def test_the_gated_polishes_are_as_recorded(laikago):
     seed5 = _result_json("laikago_cpu_native_64x4_gated_polish_0.2375m_seed5_log.json")
     assert seed5["polish"]["unchanged"] and seed5["polish"]["success"] and seed5["next"] is None
     name = "laikago_cpu_native_64x4_gated_polish_0.20m_then_0.25m_seed0"
-    log = _result_json(f"{name}_log.json")
-    assert log["polish_config"]["fitness_options"]["robust_gate"]
-    assert (log["polish_config"]["sigma"], log["polish_config"]["population"]) == (0.003, 64)
-    with np.load(RESULTS / f"{name}_knots.npz") as z:
-        start, polished, next_best = (z[k].astype(np.float32) for k in ("start", "polished", "next_best"))
-    np.testing.assert_array_equal(
-        start,
-        _result_knots(
-            "laikago_cpu_native_fast_preset_from_flat_seed0_knots.npz", "curriculum_stage4_best_knots"
-        ),
-    )
-    offsets = log["sweep_polished"]["offsets_m"]
-    for knots, key in ((start, "sweep_start"), (polished, "sweep_polished")):
-        r = mc.height_sweep(fitness, knots, 0.20, offsets)
-        assert r["success"] == log[key]["success"], key
+    log, knots = _gated_polish_record(fitness, name, "seed0", 4, 0.20)
+    polished, next_best = knots["polished"], knots["next_best"]
     taller = [sum(log[k]["success"][11:]) for k in ("sweep_start", "sweep_polished")]
     assert taller == [2, 3]
     m = fitness.metrics(jnp.asarray(polished)[None], 0.20)
@@ -335,25 +340,12 @@ def test_the_gated_polish_of_seed4s_jump_and_the_steps_after_it_are_as_recorded(
     # 0.2875 m box is solved by the retimed start alone and the 0.30 m box after 150 generations.
     _, fitness = _fast_preset_fitness(laikago)
     name = "laikago_cpu_native_64x4_gated_polish_0.275m_then_0.2875_0.30m_seed4"
-    log = _result_json(f"{name}_log.json")
-    assert log["polish_config"]["fitness_options"]["robust_gate"] and not log["polish"]["unchanged"]
-    assert (log["polish_config"]["sigma"], log["polish_config"]["population"]) == (0.003, 64)
-    assert log["next_config"]["heights"] == [0.2875, 0.3] and log["next_config"]["split_failed"] == 0
-    with np.load(RESULTS / f"{name}_knots.npz") as z:
-        start, polished, at_02875, at_030 = (
-            z[k].astype(np.float32)
-            for k in ("start", "polished", "next_stage0_best_knots", "next_stage1_best_knots")
-        )
-    np.testing.assert_array_equal(
-        start,
-        _result_knots(
-            "laikago_cpu_native_fast_preset_from_flat_seed4_knots.npz", "curriculum_stage12_best_knots"
-        ),
+    log, knots = _gated_polish_record(fitness, name, "seed4", 12, 0.275)
+    polished, at_02875, at_030 = (
+        knots[k] for k in ("polished", "next_stage0_best_knots", "next_stage1_best_knots")
     )
-    offsets = log["sweep_start"]["offsets_m"]
-    for knots, key in ((start, "sweep_start"), (polished, "sweep_polished")):
-        r = mc.height_sweep(fitness, knots, 0.275, offsets)
-        assert r["success"] == log[key]["success"], key
+    assert not log["polish"]["unchanged"]
+    assert log["next_config"]["heights"] == [0.2875, 0.3] and log["next_config"]["split_failed"] == 0
     assert [log[k]["band_m"] for k in ("sweep_start", "sweep_polished")] == [[-0.025, 0.005], [-0.025, 0.01]]
     for knots, height, record in (
         (polished, 0.275, log["polish"]),
@@ -475,6 +467,15 @@ def _from_flat_record(name, seed):
     return record, [s["env"]["box_height"] for s in record["stages"]]
 
 
+def _from_flat_run(name, seed):
+    """A fast-preset run's curriculum record (the CLI's files) from the home pose with ``seed``, and
+    its stages' box heights."""
+    saved = _result_json(f"{name}_config.json")
+    assert saved["preset"] == "fast" and saved["config"]["seed"] == seed and saved["initial_knots"] is None
+    record = _result_json(f"{name}_metrics.json")["curriculum"]
+    return record, [s["env"]["box_height"] for s in record["stages"]]
+
+
 def test_the_split_run_continued_from_its_0125m_jump_is_as_recorded(laikago):
     # The split run went on from its 0.125 m best to 0.40 m (docs/RESULTS.md): every stage's best
     # gives, on its own box, the outcome that the run recorded (and a success its utility); the trunk
@@ -552,11 +553,8 @@ def test_the_seed5_run_from_flat_ground_is_as_recorded(laikago):
     # jumps (twice beyond the goal, once astride the box), and a smaller step was under the minimum.
     _, fitness = _fast_preset_fitness(laikago)
     name = "laikago_cpu_native_fast_preset_from_flat_seed5"
-    saved = _result_json(f"{name}_config.json")
-    assert saved["preset"] == "fast" and saved["config"]["seed"] == 5 and saved["initial_knots"] is None
-    record = _result_json(f"{name}_metrics.json")["curriculum"]
+    record, heights = _from_flat_run(name, 5)
     stages = record["stages"]
-    heights = [s["env"]["box_height"] for s in stages]
     np.testing.assert_allclose(
         heights, [0.0, 0.05, 0.1, 0.075, 0.1, 0.15, 0.2, 0.25, 0.225, 0.25, 0.2375, 0.25]
     )
@@ -606,11 +604,8 @@ def test_the_seed4_run_from_flat_ground_is_as_recorded(laikago):
     # under the minimum. Every failure ends on the box or astride it, short of the goal.
     _, fitness = _fast_preset_fitness(laikago)
     name = "laikago_cpu_native_fast_preset_from_flat_seed4"
-    saved = _result_json(f"{name}_config.json")
-    assert saved["preset"] == "fast" and saved["config"]["seed"] == 4 and saved["initial_knots"] is None
-    record = _result_json(f"{name}_metrics.json")["curriculum"]
+    record, heights = _from_flat_run(name, 4)
     stages = record["stages"]
-    heights = [s["env"]["box_height"] for s in stages]
     np.testing.assert_allclose(
         heights, [0.0, 0.05, 0.1, 0.15, 0.125, 0.15, 0.2, 0.175, 0.1625, 0.175, 0.2, 0.25, 0.275, 0.3, 0.2875]
     )
