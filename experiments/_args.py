@@ -232,6 +232,20 @@ def build_parser(task_name: str, description: str) -> argparse.ArgumentParser:
         "Laikago's fast preset: 0.0125)",
     )
     p.add_argument(
+        "--polish-failed",
+        type=int,
+        help="when a stage fails after a solved one, first polish the solved stage's best (a short "
+        "search, population 64, at the solved box, for a jump that also lands on boxes within 12.5 mm "
+        "while it still lands on the solved one) and try the failed box again from it, before any "
+        "split; at most this many polishes a run, one per solved stage (0, the default, is off)",
+    )
+    p.add_argument(
+        "--polish-generations", type=int, help="with --polish-failed, generations of each polish (80)"
+    )
+    p.add_argument(
+        "--polish-population", type=int, help="with --polish-failed, each polish's population (64)"
+    )
+    p.add_argument(
         "--refine-steps",
         type=int,
         help="after each stage's CMA-ES, refine its best by this many gradient steps through MJX "

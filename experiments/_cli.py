@@ -67,6 +67,22 @@ def resolve_task(args, task):
     return task
 
 
+def _polish_config(args, mc):
+    if args.polish_failed is None or args.polish_failed == 0:
+        if args.polish_generations is not None or args.polish_population is not None:
+            _fail("--polish-generations and --polish-population need --polish-failed N (N >= 1)")
+        return None
+    fields = {"limit": args.polish_failed}
+    if args.polish_generations is not None:
+        fields["generations"] = args.polish_generations
+    if args.polish_population is not None:
+        fields["population"] = args.polish_population
+    try:
+        return mc.polish.PolishConfig(**fields)
+    except ValueError as e:
+        _fail(str(e))
+
+
 def resolve_config(args, task, mc):
     if args.preset not in PRESETS:
         _fail(f"unknown preset {args.preset!r}; valid presets: {', '.join(PRESETS)}")
@@ -106,6 +122,7 @@ def resolve_config(args, task, mc):
         if args.checkpoint_every is not None
         else preset.get("checkpoint_every"),
         "refine": _refine_config(args, mc),
+        "polish_failed": _polish_config(args, mc),
         "check": _check_config(args, mc),
         "restart_patience": (args.restart_patience or None)
         if args.restart_patience is not None
@@ -324,7 +341,7 @@ def _status(args, task_name: str) -> int:
     config = mc.CurriculumConfig.from_dict(saved["config"])
     task = mc.tasks.get(task_name)
     k = config.generations
-    baseline = k * (len(config.stage_envs(task)) + config.split_failed)
+    baseline = config.baseline_generations(task)
     print(
         f"{args.out}: {task_name}, preset {saved['preset']}, backend {config.backend}, population "
         f"{config.resolved_population(task)}, seed {config.seed}"
@@ -439,6 +456,13 @@ def main(task_name: str, description: str, argv=None) -> int:
             else ""
         )
     )
+    if config.polish_failed is not None:
+        pc = config.polish_failed
+        print(
+            f"polish a solved stage's best before a failed step's retry, up to {pc.limit} times: "
+            f"{pc.generations} generations, population {pc.population}, sigma {pc.sigma} (at most "
+            f"{pc.sigma_max}), {pc.episodes} episodes with box heights +-{pc.height_noise} m, gated on the solved box"
+        )
     if config.refine is not None:
         rc = config.refine
         print(

@@ -24,8 +24,9 @@ def _best(values, initial) -> float:
     return max(finite) if finite else float("nan")
 
 
-def _run_lines(name: str, progress: dict, generations: int) -> list[str]:
-    """Lines for one run's progress record (``Checkpointer.save``'s ``progress``)."""
+def _run_lines(name: str, progress: dict, generations: int, polish: dict | None = None) -> list[str]:
+    """Lines for one run's progress record (``Checkpointer.save``'s ``progress``); ``polish``: the
+    progress record of the polish in flight (``CurriculumConfig.polish_failed``), if it has saved one."""
     schedule, finished = progress["schedule"], progress["stages"]
     spent = (
         f"{progress['wall_time']:.0f} s run by its last checkpoint (compile {progress['compile_time']:.0f} s)"
@@ -44,8 +45,22 @@ def _run_lines(name: str, progress: dict, generations: int) -> list[str]:
             )
     else:
         lines.append(f"{name}: {spent}")
+    for p in progress.get("polishes", []):
+        lines.append(
+            f"  stage {p['stage']}'s best polished after stage {p['failed_stage']} failed: J "
+            f"{p['utility_before']:.3f} -> {p['utility_after']:.3f}"
+        )
     if progress["done"]:
         lines.append(f"  {name} finished")
+        return lines
+    polishing = progress.get("polishing")
+    if polishing is not None:
+        solved = next(s for s in finished if s["index"] == polishing["stage"])
+        gen = "not started" if polish is None else f"generation {int(polish['generation'])}"
+        lines.append(
+            f"  now polishing stage {polishing['stage']}'s best (box {_height(solved['env'])}): {gen}; "
+            f"then stage {int(progress['stage']) + 1} tries box {_height(schedule[int(progress['stage']) + 1]['env'])} again"
+        )
         return lines
     stage = int(progress["stage"])
     env = schedule[stage]["env"] if stage < len(schedule) else None
@@ -97,7 +112,11 @@ def status_lines(out: Path, stage_generations: int, baseline_generations: int, s
         if found is None:
             lines.append(f"{name}: no checkpoint yet")
             continue
-        lines += _run_lines(name, found[1], generations)
+        polish = None
+        if found[1].get("polishing") is not None:  # the polish in flight keeps its own checkpoints
+            inner = read_progress(out / "checkpoints" / f"{name}_polish{len(found[1].get('polishes', []))}")
+            polish = None if inner is None else inner[1]
+        lines += _run_lines(name, found[1], generations, polish)
     metrics = out / "metrics.json"
     if metrics.is_file():
         try:

@@ -1,6 +1,6 @@
 """mjx_curriculum: curricular policy search for box jumping with MuJoCo-MJX and CMA-ES."""
 
-from mjx_curriculum import check, checkpoint, rbf, refine, retime, robust, tasks
+from mjx_curriculum import check, checkpoint, polish, rbf, refine, retime, robust, tasks
 from mjx_curriculum.check import CheckConfig, height_sweep, knot_sweep, make_check
 from mjx_curriculum.config import STRATEGIES, CurriculumConfig, EnvAxis, default_population
 from mjx_curriculum.curriculum import request_stop, run_baseline, run_curriculum, stopped_result
@@ -13,6 +13,7 @@ from mjx_curriculum.fitness import (
     default_backend,
     make_fitness,
 )
+from mjx_curriculum.polish import PolishConfig
 from mjx_curriculum.rbf import RBFBasis, decode, interpolation_matrix, make_basis
 from mjx_curriculum.refine import RefineConfig, RefineTrace, make_refiner
 from mjx_curriculum.results import CurriculumResult, Progress, StageResult
@@ -32,6 +33,7 @@ __all__ = [
     "Fitness",
     "FitnessOptions",
     "Metrics",
+    "PolishConfig",
     "Progress",
     "RBFBasis",
     "RefineConfig",
@@ -50,6 +52,7 @@ __all__ = [
     "make_check",
     "make_fitness",
     "make_refiner",
+    "polish",
     "rbf",
     "refine",
     "request_stop",

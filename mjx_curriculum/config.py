@@ -16,6 +16,7 @@ import numpy as np
 
 from mjx_curriculum import check as check_lib
 from mjx_curriculum import fitness as fitness_lib
+from mjx_curriculum import polish as polish_lib
 from mjx_curriculum import refine as refine_lib
 from mjx_curriculum import robust as robust_lib
 from mjx_curriculum.tasks import EnvParams, Task
@@ -86,7 +87,8 @@ class CurriculumConfig:
         ``stages`` is given).
       axes: further interpolated fields (friction, force limits), each an
         :class:`EnvAxis`; box height is interpolated through ``heights``.
-      generations: K, generations per stage (the baseline gets M x K, or (M + split_failed) x K).
+      generations: K, generations per stage (the baseline gets M x K, or more with
+        ``split_failed`` and ``polish_failed``: :meth:`baseline_generations`).
       population: members per generation; default CMA-ES's for the dimension.
       sigma: initial step size at every stage start, knot units (rad for the Laikago).
       sigma_max: upper bound on the step size during the search (the strategy's
@@ -149,6 +151,15 @@ class CurriculumConfig:
         from the last solved one in some field (half the gap). 0 (default)
         splits down to a millimetre; a floor keeps a run from spending its
         splits on steps too small to change the start.
+      polish_failed: a :class:`~mjx_curriculum.polish.PolishConfig`: when a
+        stage fails after a solved one, the solved stage's best is first
+        polished at its own environment (a short search for a jump that also
+        lands on nearby boxes, gated on the solved box; :mod:`mjx_curriculum.polish`)
+        and the failed environment is tried again from the polished jump, with
+        K generations; a split comes after that only if the retry fails too.
+        Each solved stage is polished at most once, up to ``limit`` polishes a
+        run. Default none (off). The baseline gets no polish (it has no solved
+        stage to polish); each polish's rollouts count in ``env_steps``.
       refine: a :class:`~mjx_curriculum.refine.RefineConfig` to refine each
         stage's best by gradient ascent after CMA-ES; default none (off).
       check: a :class:`~mjx_curriculum.check.CheckConfig`: each stage's best
@@ -182,6 +193,7 @@ class CurriculumConfig:
     retime_failed: bool = False
     split_failed: int = 0
     split_min_step: float = 0.0
+    polish_failed: polish_lib.PolishConfig | None = None
     refine: refine_lib.RefineConfig | None = None
     check: check_lib.CheckConfig | None = None
     fitness_options: fitness_lib.FitnessOptions = dataclasses.field(
@@ -261,6 +273,13 @@ class CurriculumConfig:
                 f"retime must be at most num_points - 2 = {self.num_points - 2} (the first and last "
                 f"knots are kept), got {self.retime}"
             )
+        if self.polish_failed is not None:
+            if not isinstance(self.polish_failed, polish_lib.PolishConfig):
+                raise ValueError(f"polish_failed must be a PolishConfig or None, got {self.polish_failed!r}")
+            try:  # the polish's own run must be a valid configuration too
+                polish_lib.polish_run_config(self, self.polish_failed)
+            except ValueError as e:
+                raise ValueError(f"polish_failed: {e}") from None
         if self.refine is not None and not robust_lib.is_nominal(self.fitness_options):
             raise ValueError("refine supports the nominal fitness only (episodes=1, no noise)")
         if self.restart_sigma is not None:
@@ -304,6 +323,22 @@ class CurriculumConfig:
         default = SOLVED_CHECK_EVERY if self.stop_when_solved else generations
         return min(self.checkpoint_every or default, generations)
 
+    def baseline_generations(self, task: Task) -> int:
+        """The direct baseline's budget: never less than the curriculum may spend.
+
+        ``(M + split_failed) x K`` generations; with ``polish_failed``, ``limit`` more retries of K
+        generations and, for each polish, as many generations as its rollouts would buy at the
+        run's population.
+        """
+        stages = len(self.stage_envs(task)) + self.split_failed
+        if self.polish_failed is None:
+            return self.generations * stages
+        p = self.polish_failed
+        per_member = robust_lib.rollouts_per_member(self.fitness_options)
+        polish_rollouts = p.generations * p.population * (p.episodes + 1)  # the gate's nominal one too
+        per_polish = math.ceil(polish_rollouts / (self.resolved_population(task) * per_member))
+        return self.generations * (stages + p.limit) + p.limit * per_polish
+
     def resolved_population(self, task: Task) -> int:
         return self.population or default_population(self.num_points * task.action_dim)
 
@@ -320,6 +355,8 @@ class CurriculumConfig:
         d["fitness_options"] = fitness_lib.FitnessOptions(**d.get("fitness_options", {}))
         if d.get("refine") is not None:
             d["refine"] = refine_lib.RefineConfig(**d["refine"])
+        if d.get("polish_failed") is not None:
+            d["polish_failed"] = polish_lib.PolishConfig(**d["polish_failed"])
         if d.get("check") is not None:
             d["check"] = check_lib.CheckConfig(**d["check"])
         if d.get("heights") is not None:

@@ -9,8 +9,10 @@ fails when its best member is not a success; the run then stops unless
 ``continue_on_failure``, or, with ``split_failed``, splits the failed step: a
 stage halfway between the last solved environment and the failed one is
 inserted, started from the solved stage's best, and the failed environment is
-tried again from the inserted stage's best. With ``restart_patience`` the strategy restarts inside
-a stage whenever its best has not improved for that many generations: mean at
+tried again from the inserted stage's best. With ``polish_failed`` a failed step is first
+tried again from the last solved stage's best after a short search polishes it at its own box
+(:mod:`mjx_curriculum.polish`); a split follows only if that retry fails too. With
+``restart_patience`` the strategy restarts inside a stage whenever its best has not improved for that many generations: mean at
 the stage's best member, step size back to ``restart_sigma`` (default
 ``sigma``), covariance the identity, a fresh key; with ``restart_from="start"``
 the mean goes back to the stage's start instead (a fresh attempt: a best that is a
@@ -48,6 +50,7 @@ import numpy as np
 from mjx_curriculum import check as check_lib
 from mjx_curriculum import checkpoint as ckpt_lib
 from mjx_curriculum import fitness as fitness_lib
+from mjx_curriculum import polish as polish_lib
 from mjx_curriculum import retime as retime_lib
 from mjx_curriculum import robust as robust_lib
 from mjx_curriculum import search as search_lib
@@ -82,12 +85,10 @@ def _run(
     progress: Callable[[Progress], None] | None,
     mesh: Any = None,
     initial_knots: Any = None,
+    prepared: tuple[fitness_lib.Fitness, search_lib.Search] | None = None,
 ) -> CurriculumResult:
     t0 = time.perf_counter()
-    fitness = fitness_lib.make_fitness(
-        task, config.num_points, config.backend, options=config.fitness_options, mesh=mesh
-    )
-    search = search_lib.Search(task, config, fitness, run, generations)
+    fitness, search = prepared or _prepare(task, config, run, generations, mesh)
     chunk = config.chunk(generations)
     start_knots = _initial_knots(initial_knots, search.knot_shape)
     config_dict = _config_dict(task, config, run, None if initial_knots is None else start_knots)
@@ -105,6 +106,7 @@ def _run(
             and not (k == "retime_failed" and not v)
             and not (k == "split_failed" and v == 0)
             and not (k == "split_min_step" and v == 0)
+            and not (k == "polish_failed" and v is None)
         }
         searched["fitness_options"] = {
             k: v
@@ -212,6 +214,84 @@ def _run(
         }
         return (batch[choice], chosen, info) if choice else (knots, m, info)
 
+    polish_parts: list = []  # the polishes' fitness and search, made at the first polish
+
+    def start_of(solved: StageResult) -> np.ndarray:
+        """Where a step after the solved stage starts: its best, or its polished best."""
+        polished = [p for p in progress_state["polishes"] if p["stage"] == solved.index and p["used"]]
+        return np.asarray(polished[-1]["knots"], np.float32) if polished else solved.best_knots
+
+    def polish(entry: dict) -> np.ndarray:
+        """Run the polish ``entry`` names (``config.polish_failed``), record it, return the knots
+        that the failed step's retry starts from."""
+        solved = next(s for s in stage_results if s.index == entry["stage"])
+        k = len(progress_state["polishes"])
+        folder = (
+            None
+            if checkpoint_dir is None
+            else Path(checkpoint_dir).parent / (f"{Path(checkpoint_dir).name}_polish{k}")
+        )
+        polish_config = polish_lib.polish_run_config(config, config.polish_failed)
+        if not polish_parts:  # one fitness and search for all of the run's polishes: one compile
+            polish_parts.extend(_prepare(task, polish_config, "polish", polish_config.generations, mesh))
+        outer = host.progress, host.solved  # the polish reports as its own run
+        try:
+            r = _run(
+                task,
+                polish_config,
+                "polish",
+                [EnvParams(**solved.env)],
+                polish_config.generations,
+                False,
+                folder,
+                progress,
+                mesh,
+                solved.best_knots,
+                tuple(polish_parts),
+            )
+        finally:
+            host.progress, host.solved = outer
+        p = r.stages[-1]
+        # The gate keeps the polish's best a success on the solved box; if its one nominal
+        # evaluation disagrees (a chaotic jump on a GPU), the retry starts from the unpolished best.
+        used = bool(p.success)
+        progress_state["polishes"].append(
+            {
+                "stage": solved.index,
+                "failed_stage": entry["failed_stage"],
+                "env": dict(solved.env),
+                "generations": p.generations,
+                "utility_before": solved.best_utility,
+                "utility_after": p.best_utility,
+                "success": p.success,
+                "robust_utility": p.robust_utility,
+                "success_rate": p.success_rate,
+                "changed": not np.array_equal(p.best_knots, solved.best_knots),
+                "used": used,
+                "population": r.population,
+                "env_steps": r.env_steps,
+                "wall_time_s": r.wall_time,
+                "compile_time_s": r.compile_time,
+                "knots": np.asarray(p.best_knots).tolist(),
+            }
+        )
+        progress_state["polishing"] = None
+        return p.best_knots if used else solved.best_knots
+
+    def begin(next_stage: int, knots: np.ndarray) -> dict:
+        """The carry of the schedule's stage ``next_stage``, started from ``knots``; the progress
+        record moved on to it."""
+        next_env = EnvParams(**progress_state["schedule"][next_stage]["env"])
+        task.check_env(next_env)
+        warm_knots, progress_state["retime"] = retimed(knots, next_env, next_stage)
+        warm = jnp.asarray(warm_knots.reshape(-1))
+        # Utility of the warm start in the new environment: the paper's "drop".
+        progress_state["initial_utility"] = utility_of(warm, next_env)
+        progress_state["initial_knots"] = warm_knots.reshape(-1).tolist()
+        new = fresh_carry(next_stage, warm, carry["es"], objective_of(warm, next_env, next_stage))
+        progress_state.update(stage=next_stage, generation=0, best=[], mean=[], sigma=[], stage_elapsed=0.0)
+        return new
+
     progress_state: dict[str, Any] = {
         "stage": 0,
         "generation": 0,
@@ -230,6 +310,9 @@ def _run(
         # (None: inserted by a split). Splits insert into it; the checkpoint keeps it.
         "schedule": [{"env": _env_dict(e), "planned": i} for i, e in enumerate(envs)],
         "splits": 0,
+        # Polishes of solved stages (config.polish_failed), each with its knots; the one in flight.
+        "polishes": [],
+        "polishing": None,
     }
     start = jnp.asarray(start_knots.reshape(-1))
     carry = fresh_carry(0, start, None, -np.inf)
@@ -243,6 +326,8 @@ def _run(
             "schedule", [{"env": _env_dict(e), "planned": i} for i, e in enumerate(envs)]
         )
         progress_state.setdefault("splits", 0)
+        progress_state.setdefault("polishes", [])
+        progress_state.setdefault("polishing", None)
     else:
         with search_lib.CompileTimer() as start_timer:  # the start's evaluations compile too (on MJX)
             start_knots, progress_state["retime"] = retimed(start_knots, envs[0], 0)
@@ -261,6 +346,11 @@ def _run(
             while not progress_state["done"]:
                 if host.interrupted:  # asked before this run started: nothing new to save
                     _stop()
+                if progress_state["polishing"] is not None:  # stopped inside a polish: on with it
+                    carry = begin(progress_state["stage"] + 1, polish(progress_state["polishing"]))
+                    if checkpointer is not None:
+                        _save(checkpointer, carry, progress_state, timer, t0)
+                    continue
                 stage = progress_state["stage"]
                 schedule = progress_state["schedule"]
                 env = EnvParams(**schedule[stage]["env"])
@@ -344,32 +434,32 @@ def _run(
                 host.solved += int(result.success)
                 progress_state["stages"].append(result.to_json())
                 split = None
-                if not result.success and progress_state["splits"] < config.split_failed:
+                to_polish = None if result.success else _polish_target(config, stage_results, progress_state)
+                if to_polish is not None:
+                    # The solved stage's best polished, then the failed step again from it. Saved
+                    # first: a stop inside the polish resumes there, not at this stage's end.
+                    schedule.insert(stage + 1, dict(schedule[stage]))
+                    progress_state["polishing"] = {"stage": to_polish.index, "failed_stage": stage}
+                    if checkpointer is not None:
+                        _save(checkpointer, carry, progress_state, timer, t0)
+                    best_knots = polish(progress_state["polishing"])
+                elif not result.success and progress_state["splits"] < config.split_failed:
                     split = _split(stage_results, schedule[stage], config.split_min_step)
                 if split is not None:
-                    # The midpoint, from the last solved stage's best, then the failed one again.
+                    # The midpoint, from the last solved stage's (polished) best, then the failed one again.
                     last_solved, midpoint = split
                     retry = dict(schedule[stage])
                     schedule[stage + 1 : stage + 1] = [{"env": midpoint, "planned": None}, retry]
                     progress_state["splits"] += 1
-                    best_knots = last_solved.best_knots
-                if split is None and (stage == len(schedule) - 1 or (stop_on_failure and not result.success)):
+                    best_knots = start_of(last_solved)
+                if (
+                    split is None
+                    and to_polish is None
+                    and (stage == len(schedule) - 1 or (stop_on_failure and not result.success))
+                ):
                     progress_state["done"] = True
                 else:
-                    next_stage = stage + 1
-                    next_env = EnvParams(**schedule[next_stage]["env"])
-                    task.check_env(next_env)
-                    warm_knots, progress_state["retime"] = retimed(best_knots, next_env, next_stage)
-                    warm = jnp.asarray(warm_knots.reshape(-1))
-                    # Utility of the warm start in the new environment: the paper's "drop".
-                    progress_state["initial_utility"] = utility_of(warm, next_env)
-                    progress_state["initial_knots"] = warm_knots.reshape(-1).tolist()
-                    carry = fresh_carry(
-                        next_stage, warm, carry["es"], objective_of(warm, next_env, next_stage)
-                    )
-                    progress_state.update(
-                        stage=next_stage, generation=0, best=[], mean=[], sigma=[], stage_elapsed=0.0
-                    )
+                    carry = begin(stage + 1, best_knots)
                 if checkpointer is not None:
                     _save(checkpointer, carry, progress_state, timer, t0)
                 if host.interrupted and not progress_state["done"]:
@@ -402,7 +492,18 @@ def _run(
             robust_lib.rollouts_per_member(fitness.options),
             task.num_steps * task.n_substeps,
         ),
+        polishes=list(progress_state["polishes"]),
     )
+
+
+def _prepare(
+    task: Task, config: CurriculumConfig, run: str, generations: int, mesh: Any
+) -> tuple[fitness_lib.Fitness, search_lib.Search]:
+    """A run's fitness and its compiled search (compiled at first use)."""
+    fitness = fitness_lib.make_fitness(
+        task, config.num_points, config.backend, options=config.fitness_options, mesh=mesh
+    )
+    return fitness, search_lib.Search(task, config, fitness, run, generations)
 
 
 # The curriculum and its baseline share one check (and so its compiled programs: on a GPU an MJX
@@ -440,6 +541,17 @@ def _split(
     if all(0.5 * abs(b[k] - a[k]) < min_step - 1e-9 for k in b):  # 1e-9: 0.3 - 0.275 is not 0.025
         return None
     return solved, midpoint
+
+
+def _polish_target(config: CurriculumConfig, stages: list[StageResult], progress: dict) -> StageResult | None:
+    """The solved stage to polish after a failed one (``config.polish_failed``): the last solved
+    stage, unless it was polished already or the run's polishes are spent; else None."""
+    if config.polish_failed is None or len(progress["polishes"]) >= config.polish_failed.limit:
+        return None
+    solved = next((s for s in reversed(stages) if s.success), None)
+    if solved is None or any(p["stage"] == solved.index for p in progress["polishes"]):
+        return None
+    return solved
 
 
 def _retiming_choice(scores: np.ndarray, success: np.ndarray) -> int:
@@ -583,11 +695,11 @@ def stopped_result(
         population=config.resolved_population(task),
         config=_config_dict(task, config, run, start),
         planned_stages=planned if run == "curriculum" else 1,
-        stage_generations=config.generations * (1 if run == "curriculum" else planned + config.split_failed),
+        stage_generations=config.generations if run == "curriculum" else config.baseline_generations(task),
         rollout_steps=task.num_steps * task.n_substeps,
         episodes=robust_lib.rollouts_per_member(config.fitness_options),
     )
-    if result.stopped is not None and "best_x" in carry:
+    if result.stopped is not None and "best_x" in carry and "polishing" not in result.stopped:
         # The stage in flight's best member so far (its start until a generation beats it).
         best = np.asarray(carry["best_x"], np.float32).reshape(shape)
         result.stopped["best_knots"] = best
@@ -615,7 +727,7 @@ def run_baseline(
         config,
         "baseline",
         [envs[-1]],
-        config.generations * (len(envs) + config.split_failed),
+        config.baseline_generations(task),
         False,
         checkpoint_dir,
         progress,

@@ -163,6 +163,41 @@ _STAGE = {
         },
     },
 }
+_POLISH = {
+    "type": "object",
+    "required": [
+        "stage",
+        "failed_stage",
+        "env",
+        "generations",
+        "utility_before",
+        "utility_after",
+        "success",
+        "changed",
+        "used",
+        "population",
+        "env_steps",
+        "wall_time_s",
+        "compile_time_s",
+    ],
+    "properties": {
+        "stage": {"type": "integer", "minimum": 0},
+        "failed_stage": {"type": "integer", "minimum": 0},
+        "env": {"type": "object", "required": ["box_height", "friction_scale", "force_scale"]},
+        "generations": {"type": "integer", "minimum": 1},
+        "utility_before": {"type": "number"},
+        "utility_after": {"type": "number"},
+        "success": {"type": "boolean"},
+        "robust_utility": {"type": ["number", "null"]},
+        "success_rate": {"type": ["number", "null"], "minimum": 0, "maximum": 1},
+        "changed": {"type": "boolean"},
+        "used": {"type": "boolean"},
+        "population": {"type": "integer", "minimum": 2},
+        "env_steps": {"type": "integer", "minimum": 0},
+        "wall_time_s": {"type": "number", "minimum": 0},
+        "compile_time_s": {"type": "number", "minimum": 0},
+    },
+}
 _RUN = {
     "type": "object",
     "required": [
@@ -192,6 +227,8 @@ _RUN = {
         "compile_time_s": {"type": "number", "minimum": 0},
         "env_steps": {"type": "integer", "minimum": 0},
         "stages": {"type": "array", "items": _STAGE},
+        # Absent from files written before polishes existed (CurriculumConfig.polish_failed).
+        "polishes": {"type": "array", "items": _POLISH},
         # Absent from files written before stopped runs wrote metrics.json.
         "stopped": {
             "oneOf": [
@@ -208,6 +245,14 @@ _RUN = {
                         "best_utility": {"type": ["number", "null"]},
                         "initial_utility": {"type": ["number", "null"]},
                         "restarts": {"type": "integer", "minimum": 0},
+                        "polishing": {
+                            "type": "object",
+                            "required": ["stage", "failed_stage"],
+                            "properties": {
+                                "stage": {"type": "integer", "minimum": 0},
+                                "failed_stage": {"type": "integer", "minimum": 0},
+                            },
+                        },
                     },
                 },
             ]
@@ -454,6 +499,20 @@ def summary_table(result: CurriculumResult) -> str:
         lines.append(
             f"{st['stage']:>5} {st['env']['box_height']:>9.3f} {best:>10} {'stopped':>7} "
             f"{st['generation']:>6}  (of {st['generations']}; {st['restarts']} restarts)"
+        )
+    if st is not None and st.get("polishing") is not None:
+        lines.append(f"  stopped inside the polish of stage {st['polishing']['stage']}'s best")
+    for p in result.polishes:
+        rate = "" if p["success_rate"] is None else f", {100 * p['success_rate']:.0f} % of its episodes"
+        lines.append(
+            f"  stage {p['stage']} ({p['env']['box_height']:.4g} m) polished after stage {p['failed_stage']} "
+            f"failed ({p['generations']} generations, population {p['population']}, {p['wall_time_s']:.1f} s): "
+            f"J {p['utility_before']:.2f} -> {p['utility_after']:.2f}{rate}; "
+            + (
+                "the retry started from it"
+                if p["used"]
+                else "not a success: the retry started from the unpolished best"
+            )
         )
     inserted = [str(s.index) for s in result.stages if s.planned is None]
     if inserted:

@@ -106,15 +106,16 @@ class StageResult:
 def env_steps(
     progress: dict[str, Any], generations: int, population: int, episodes: int, rollout_steps: int
 ) -> int:
-    """Physics steps a run took: ``generations`` of the population's rollouts (``episodes`` each)
-    and the rollouts beyond them that its progress record counts (retimed starts, scored with the
-    objective's episodes; a failed best's retimings, one episode each)."""
+    """Physics steps a run took: ``generations`` of the population's rollouts (``episodes`` each),
+    the rollouts beyond them that its progress record counts (retimed starts, scored with the
+    objective's episodes; a failed best's retimings, one episode each) and its polishes' steps."""
     rollouts = (
         generations * population * episodes
         + progress.get("retime_rollouts", 0) * episodes
         + progress.get("nominal_rollouts", 0)
     )
-    return int(rollouts * rollout_steps)
+    polishes = sum(int(p["env_steps"]) for p in progress.get("polishes", []))
+    return int(rollouts * rollout_steps) + polishes
 
 
 @dataclasses.dataclass
@@ -137,6 +138,9 @@ class CurriculumResult:
     # The stage in flight when a stop (request_stop, Ctrl-C) ended the run before its end: what its
     # checkpoint held (see ``from_progress``); None for a run that ended.
     stopped: dict[str, Any] | None = None
+    # The polishes of solved stages before a failed step's retry (CurriculumConfig.polish_failed), in
+    # order: what each did, and its ``knots`` (N, action_dim), where the retry started.
+    polishes: list[dict[str, Any]] = dataclasses.field(default_factory=list)
 
     @property
     def solved(self) -> bool:
@@ -177,6 +181,7 @@ class CurriculumResult:
             "compile_time_s": self.compile_time,
             "env_steps": self.env_steps,
             "stages": [s.summary() for s in self.stages],
+            "polishes": [{k: v for k, v in p.items() if k != "knots"} for p in self.polishes],
             "stopped": None
             if self.stopped is None
             else {k: v for k, v in self.stopped.items() if k not in _STOPPED_ARRAYS},
@@ -191,6 +196,8 @@ class CurriculumResult:
             out[f"stage{s.index}_best_per_generation"] = s.best_per_generation
             out[f"stage{s.index}_mean_per_generation"] = s.mean_per_generation
             out[f"stage{s.index}_sigma_per_generation"] = s.sigma_per_generation
+        for k, p in enumerate(self.polishes):
+            out[f"polish{k}_knots"] = np.asarray(p["knots"], np.float32)
         if self.stopped is not None:
             out["stopped_best_per_generation"] = np.asarray(self.stopped["best_per_generation"], np.float32)
             if self.stopped.get("best_knots") is not None:
@@ -218,7 +225,9 @@ class CurriculumResult:
         flight: ``stage``, ``env``, ``planned``, ``generation`` (run by the last save),
         ``generations`` (the stage's budget), ``best_utility`` (its best so far, counting its start),
         ``initial_utility``, ``restarts`` and ``best_per_generation`` (:func:`mjx_curriculum.stopped_result`
-        adds ``best_knots`` from the checkpoint's carry).
+        adds ``best_knots`` from the checkpoint's carry). A run stopped inside a polish
+        (``CurriculumConfig.polish_failed``) has the retry that follows it in flight, at generation 0,
+        and ``polishing``: which solved stage is polished after which failed one.
 
         Args:
           progress: the progress record.
@@ -231,7 +240,23 @@ class CurriculumResult:
         stages = [StageResult.from_json(s) for s in progress["stages"]]
         stopped = None
         generations = sum(s.generations for s in stages)
-        if not progress["done"]:
+        polishing = progress.get("polishing")
+        if not progress["done"] and polishing is not None:
+            stage = int(progress["stage"]) + 1  # the failed stage is finished; its retry is next
+            entry = progress["schedule"][stage]
+            stopped = {
+                "stage": stage,
+                "env": dict(entry["env"]),
+                "planned": entry["planned"],
+                "generation": 0,
+                "generations": int(stage_generations),
+                "best_utility": None,
+                "initial_utility": None,
+                "restarts": 0,
+                "best_per_generation": [],
+                "polishing": dict(polishing),
+            }
+        elif not progress["done"]:
             stage = int(progress["stage"])
             entry = progress["schedule"][stage]
             best = [float(v) for v in progress["best"]]
@@ -262,4 +287,5 @@ class CurriculumResult:
             compile_time=float(progress["compile_time"]),
             env_steps=env_steps(progress, generations, population, episodes, rollout_steps),
             stopped=stopped,
+            polishes=list(progress.get("polishes", [])),
         )

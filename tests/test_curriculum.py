@@ -8,6 +8,7 @@ import sys
 import textwrap
 import time
 from pathlib import Path
+from typing import ClassVar
 
 import jax.numpy as jnp
 import jsonschema
@@ -676,7 +677,7 @@ def test_fingerprint_leaves_out_options_at_their_old_defaults(tmp_path, tiny_tas
     config = mc.CurriculumConfig(**dict(TINY, heights=(0.0,), generations=1))
     mc.run_curriculum(tiny_task, config, checkpoint_dir=tmp_path / "a")
     assert not {"mjx_impl", "speed_penalty", "contact_penalty"} & set(seen[-1]["fitness_options"])
-    assert not {"retime", "split_failed", "split_min_step"} & set(seen[-1])
+    assert not {"retime", "split_failed", "split_min_step", "polish_failed"} & set(seen[-1])
     warp = dataclasses.replace(config, fitness_options=mc.FitnessOptions(mjx_impl="warp"))
     mc.run_curriculum(tiny_task, warp, checkpoint_dir=tmp_path / "b")
     assert seen[-1]["fitness_options"]["mjx_impl"] == "warp"
@@ -698,12 +699,17 @@ class _StepLimited(search_lib.Search):
         def limited(knots, env):
             m = evaluate(knots, env)
             h = float(env.box_height)
-            ok = h <= cls.tallest + cls.STEP + 1e-9
+            ok = h <= cls.tallest + cls.step_from(cls.tallest) + 1e-9
             if ok and bool(np.all(m.success)):
                 cls.tallest = max(cls.tallest, h)
             return m._replace(success=m.success & ok)
 
         self.evaluate = limited
+
+    @classmethod
+    def step_from(cls, height: float) -> float:
+        """The tallest step that succeeds from a passed box of ``height``."""
+        return cls.STEP
 
 
 @pytest.fixture
@@ -806,3 +812,193 @@ def test_split_failed_survives_a_stop_and_resume(step_limited, tmp_path):
     assert [s.planned for s in result.stages] == [s.planned for s in reference.stages]
     for a, b in zip(result.stages, reference.stages, strict=True):
         np.testing.assert_array_equal(a.best_knots, b.best_knots)
+
+
+class _PolishLimited(_StepLimited):
+    """:class:`_StepLimited` whose step may be ``BOOST`` times taller from a box whose jump a polish
+    (``CurriculumConfig.polish_failed``) has run at: a polish alone, or a polish and a split, carry it."""
+
+    BOOST = 2.0
+    polished: ClassVar[set] = set()
+
+    def __init__(self, *args, **kwargs):
+        super().__init__(*args, **kwargs)
+        evaluate, cls, run = self.evaluate, type(self), self.run
+
+        def noted(knots, env):
+            if run == "polish":
+                cls.polished.add(round(float(env.box_height), 6))
+            return evaluate(knots, env)
+
+        self.evaluate = noted
+
+    @classmethod
+    def step_from(cls, height: float) -> float:
+        return cls.STEP * (cls.BOOST if round(height, 6) in cls.polished else 1.0)
+
+
+@pytest.fixture
+def polish_limited(tiny_task, monkeypatch):
+    easy = _always_succeeds(tiny_task)
+    monkeypatch.setattr(search_lib, "Search", _PolishLimited)
+
+    def reset(boost=2.0):
+        _PolishLimited.tallest = 0.0
+        _PolishLimited.polished = set()
+        _PolishLimited.BOOST = boost
+
+    reset()
+    return easy, reset
+
+
+# A polish the size of a test: 2 generations of 4 members, 2 perturbed episodes and the gate's one.
+TINY_POLISH = mc.PolishConfig(limit=2, generations=2, population=4, episodes=2)
+
+
+def test_polish_failed_polishes_the_solved_best_and_retries_from_it(polish_limited):
+    easy, reset = polish_limited
+    config = mc.CurriculumConfig(**dict(TINY, generations=2), polish_failed=TINY_POLISH)
+    r = mc.run_curriculum(easy, config)
+    # 0.05 fails from 0, its retry from the polished 0 m jump succeeds; likewise 0.10 from 0.05.
+    assert [s.env["box_height"] for s in r.stages] == pytest.approx([0.0, 0.05, 0.05, 0.1, 0.1])
+    assert [s.success for s in r.stages] == [True, False, True, False, True]
+    assert [s.planned for s in r.stages] == [0, 1, 1, 2, 2]
+    assert r.solved and r.failed_stage is None
+    assert [(p["stage"], p["failed_stage"]) for p in r.polishes] == [(0, 1), (2, 3)]
+    assert all(p["used"] and p["success"] and p["population"] == 4 for p in r.polishes)
+    # Each retry starts from its polish's knots, which are the best of a one-stage gated robust run
+    # at the solved box from the solved best: the polish's configuration, run on its own.
+    for p, retry, solved in (
+        (r.polishes[0], r.stages[2], r.stages[0]),
+        (r.polishes[1], r.stages[4], r.stages[2]),
+    ):
+        np.testing.assert_array_equal(retry.initial_knots, np.asarray(p["knots"], np.float32))
+        alone = dataclasses.replace(
+            mc.polish.polish_run_config(config, TINY_POLISH), heights=(solved.env["box_height"],)
+        )
+        reset()
+        own = mc.run_curriculum(easy, alone, initial_knots=solved.best_knots).stages[0]
+        np.testing.assert_array_equal(own.best_knots, np.asarray(p["knots"], np.float32))
+        assert p["changed"] == (not np.array_equal(own.best_knots, solved.best_knots))
+        assert p["utility_after"] == pytest.approx(own.best_utility)
+    steps = easy.num_steps * easy.n_substeps
+    assert all(p["env_steps"] == 2 * 4 * 3 * steps for p in r.polishes)
+    assert r.env_steps == 5 * 2 * 8 * steps + 2 * (2 * 4 * 3 * steps)
+    table = report.summary_table(r)
+    assert "stage 0 (0 m) polished after stage 1 failed" in table and "the retry started from it" in table
+    out = r.arrays()
+    np.testing.assert_array_equal(out["polish1_knots"], np.asarray(r.polishes[1]["knots"], np.float32))
+    summary = r.summary()
+    assert "knots" not in summary["polishes"][0]
+    jsonschema.validate(
+        {"schema_version": 1, "task": easy.name, "device": "cpu", "curriculum": summary, "baseline": None},
+        report.METRICS_SCHEMA,
+    )
+
+
+def test_polish_failed_then_a_split_starts_from_the_polished_jump(polish_limited):
+    easy, reset = polish_limited
+    reset(boost=1.5)  # a polished 0.03 m step grows to 0.045 m: short of the 0.05 m steps
+    config = mc.CurriculumConfig(**dict(TINY, generations=2), polish_failed=TINY_POLISH, split_failed=3)
+    r = mc.run_curriculum(easy, config)
+    heights = [0.0, 0.05, 0.05, 0.025, 0.05, 0.1, 0.1, 0.075, 0.1]
+    assert [s.env["box_height"] for s in r.stages] == pytest.approx(heights)
+    assert [s.success for s in r.stages] == [True, False, False, True, True, False, False, True, True]
+    assert [s.planned for s in r.stages] == [0, 1, 1, None, 1, 2, 2, None, 2]
+    # A stage is polished once: the retry's failure splits, and the split starts from the polished jump.
+    assert [(p["stage"], p["failed_stage"]) for p in r.polishes] == [(0, 1), (4, 5)]
+    np.testing.assert_array_equal(r.stages[3].initial_knots, np.asarray(r.polishes[0]["knots"], np.float32))
+    np.testing.assert_array_equal(r.stages[7].initial_knots, np.asarray(r.polishes[1]["knots"], np.float32))
+    assert r.solved
+    # The limit: one polish, then the 0.10 m failure is split from the unpolished 0.05 m jump.
+    reset(boost=2.0)
+    one = mc.run_curriculum(
+        easy, dataclasses.replace(config, polish_failed=dataclasses.replace(TINY_POLISH, limit=1))
+    )
+    assert [s.env["box_height"] for s in one.stages] == pytest.approx([0.0, 0.05, 0.05, 0.1, 0.075, 0.1])
+    assert len(one.polishes) == 1 and one.solved
+    np.testing.assert_array_equal(one.stages[4].initial_knots, one.stages[2].best_knots)
+
+
+def test_polish_failed_compiles_its_program_once(polish_limited, count_compiles):
+    easy, reset = polish_limited
+    config = mc.CurriculumConfig(**dict(TINY, generations=2), polish_failed=TINY_POLISH)
+    with count_compiles() as one:  # one polish, then the run ends at the 0.10 m failure
+        r1 = mc.run_curriculum(
+            easy, dataclasses.replace(config, polish_failed=dataclasses.replace(TINY_POLISH, limit=1))
+        )
+    reset()
+    with count_compiles() as two:
+        r2 = mc.run_curriculum(easy, config)
+    assert (len(r1.polishes), len(r2.polishes)) == (1, 2)
+    assert one.count > 0 and two.count == one.count
+
+
+def test_polish_failed_gives_the_baseline_the_larger_budget(tiny_task):
+    config = mc.CurriculumConfig(**dict(TINY, generations=2), polish_failed=TINY_POLISH, split_failed=1)
+    # (3 stages + 1 split + 2 retries) x 2, and per polish 2 x 4 x 3 rollouts = 3 generations of 8.
+    assert config.baseline_generations(tiny_task) == 2 * (3 + 1 + 2) + 2 * 3
+    assert mc.run_baseline(tiny_task, config).stages[0].generations == 2 * (3 + 1 + 2) + 2 * 3
+
+
+def test_polish_failed_survives_a_stop_inside_the_polish(polish_limited, tmp_path):
+    easy, reset = polish_limited
+    config = mc.CurriculumConfig(**dict(TINY, generations=2, checkpoint_every=1), polish_failed=TINY_POLISH)
+    reference = mc.run_curriculum(easy, config)
+
+    def ask(p):
+        if p.run == "polish" and p.generation == 1:  # the first polish's first generation
+            mc.request_stop()
+
+    reset()
+    folder = tmp_path / "checkpoints" / "curriculum"
+    with pytest.raises(KeyboardInterrupt):
+        mc.run_curriculum(easy, config, checkpoint_dir=folder, progress=ask)
+    assert (tmp_path / "checkpoints" / "curriculum_polish0").is_dir()  # the polish's own checkpoints
+    # What the stop leaves: stages 0 and 1 finished, the polish in flight, the retry next.
+    part = mc.stopped_result(easy, config, folder)
+    assert [s.index for s in part.stages] == [0, 1] and part.polishes == []
+    assert part.stopped["stage"] == 2 and part.stopped["polishing"] == {"stage": 0, "failed_stage": 1}
+    assert "stopped inside the polish of stage 0's best" in report.summary_table(part)
+    progress = mc.checkpoint.read_progress(folder)[1]
+    polish = mc.checkpoint.read_progress(tmp_path / "checkpoints" / "curriculum_polish0")[1]
+    lines = _run_lines("curriculum", progress, 2, polish)
+    assert lines[-1].startswith("  now polishing stage 0's best (box 0 m): generation 1;"), lines
+    summary = part.summary()
+    jsonschema.validate(
+        {"schema_version": 1, "task": easy.name, "device": "cpu", "curriculum": summary, "baseline": None},
+        report.METRICS_SCHEMA,
+    )
+    result = mc.run_curriculum(easy, config, checkpoint_dir=folder)
+    assert [s.env for s in result.stages] == [s.env for s in reference.stages]
+    for a, b in zip(result.stages, reference.stages, strict=True):
+        np.testing.assert_array_equal(a.best_knots, b.best_knots)
+    for a, b in zip(result.polishes, reference.polishes, strict=True):
+        np.testing.assert_array_equal(np.asarray(a["knots"]), np.asarray(b["knots"]))
+
+
+@pytest.mark.parametrize(
+    "kwargs, match",
+    [
+        ({"limit": 0}, "polish limit"),
+        ({"generations": 1.5}, "polish generations"),
+        ({"episodes": 0}, "polish episodes"),
+        ({"population": 1}, "polish population"),
+        ({"sigma": 0.0}, "polish sigma"),
+        ({"sigma_max": 0.001}, "polish sigma_max"),
+        ({"height_noise": 0.0}, "polish height_noise"),
+    ],
+)
+def test_polish_config_validation(kwargs, match):
+    with pytest.raises(ValueError, match=match):
+        mc.PolishConfig(**kwargs)
+
+
+def test_polish_failed_config_is_checked_and_round_trips():
+    with pytest.raises(ValueError, match="polish_failed must be a PolishConfig"):
+        mc.CurriculumConfig(polish_failed=2)
+    with pytest.raises(ValueError, match="polish_failed: sigma_max is supported by CMA_ES"):
+        mc.CurriculumConfig(strategy="SNES", polish_failed=mc.PolishConfig())
+    config = mc.CurriculumConfig(**TINY, polish_failed=mc.PolishConfig(limit=3, generations=5))
+    back = mc.CurriculumConfig.from_dict(json.loads(json.dumps(config.to_dict())))
+    assert back == config and back.polish_failed.generations == 5
