@@ -620,6 +620,36 @@ def test_the_seed4_run_from_flat_ground_is_as_recorded(laikago):
     assert stages[4]["generations"] == 0  # the 0.125 m box: solved by the retimed 0.10 m jump
 
 
+def test_the_seed4_chain_after_the_gated_polish_is_as_recorded(laikago):
+    # From the 0.30 m jump that followed the gated polish of seed 4's 0.275 m jump (docs/RESULTS.md,
+    # "the rest of that chain"): 0.325 m solved after its failed best was retimed, 0.35 m failed,
+    # the inserted 0.3375 m solved by the retimed start, 0.35 m failed again; both failures stand in
+    # front of the box with the front feet on it, far short of the goal.
+    _, fitness = _fast_preset_fitness(laikago)
+    name = "laikago_cpu_native_fast_preset_seed4_cont_0.325-0.40m_from_polished_0.30m"
+    saved = _result_json(f"{name}_config.json")
+    assert saved["preset"] == "fast" and saved["config"]["seed"] == 4
+    np.testing.assert_array_equal(
+        np.asarray(saved["initial_knots"], np.float32),
+        _result_knots(
+            "laikago_cpu_native_64x4_gated_polish_0.275m_then_0.2875_0.30m_seed4_knots.npz",
+            "next_stage1_best_knots",
+        ),
+    )
+    record = _result_json(f"{name}_metrics.json")["curriculum"]
+    stages = record["stages"]
+    np.testing.assert_allclose([s["env"]["box_height"] for s in stages], [0.325, 0.35, 0.3375, 0.35])
+    assert [s["planned"] for s in stages] == [0, 1, None, 1]
+    assert [s["success"] for s in stages] == [True, False, True, False]
+    assert record["failed_stage"] == 1 and not record["solved"] and record["stopped"] is None
+    assert stages[0]["final_retime"]["success"] and stages[2]["generations"] == 0
+    failed = _assert_stages_as_recorded(fitness, name, stages)
+    for i, m in failed.items():
+        assert float(m.final_position[0, 0]) < laikago.box_near_x + 0.1, i
+        assert float(m.goal_distance[0]) > 1.0, i
+    assert all(s["check"]["replay"]["success"] for s in stages if s["success"])
+
+
 def test_the_gpu_baseline_at_population_4096_is_as_recorded(laikago):
     # Direct CMA-ES on the 0.40 m box at population 4096 on one H100, stopped at generation 70
     # (docs/RESULTS.md): its best, scored by MJX in float32 on the GPU, is a calm stance with the
