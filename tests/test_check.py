@@ -650,6 +650,55 @@ def test_the_seed4_chain_after_the_gated_polish_is_as_recorded(laikago):
     assert all(s["check"]["replay"]["success"] for s in stages if s["success"])
 
 
+def test_the_polish_option_run_from_seed4s_03375m_jump_is_as_recorded(laikago):
+    # docs/RESULTS.md, "the same place with the polish as an option of the run": from the chain's
+    # 0.3375 m jump, 0.35 m failed; the jump, polished, succeeds on its own box and no other within
+    # 12.5 mm (the start: two of them); the 0.35 m retry from it ended astride the box, 0.48 m short.
+    _, fitness = _fast_preset_fitness(laikago)
+    name = "laikago_cpu_native_fast_preset_polish_failed_seed4_0.3375-0.40m"
+    saved = _result_json(f"{name}_config.json")
+    assert saved["config"]["seed"] == 4 and saved["config"]["polish_failed"]["limit"] == 2
+    np.testing.assert_array_equal(
+        np.asarray(saved["initial_knots"], np.float32),
+        _result_knots(
+            "laikago_cpu_native_fast_preset_seed4_cont_0.325-0.40m_from_polished_0.30m_knots.npz",
+            "curriculum_stage2_best_knots",
+        ),
+    )
+    record = _result_json(f"{name}_metrics.json")["curriculum"]
+    stages = record["stages"]
+    np.testing.assert_allclose([s["env"]["box_height"] for s in stages], [0.3375, 0.35, 0.35])
+    assert [s["planned"] for s in stages] == [0, 1, 1] and [s["success"] for s in stages] == [
+        True,
+        False,
+        False,
+    ]
+    (polish,) = record["polishes"]
+    assert (polish["stage"], polish["failed_stage"], polish["used"]) == (0, 1, True)
+    failed = _assert_stages_as_recorded(fitness, name, stages)
+    assert float(failed[2].goal_distance[0]) == pytest.approx(0.48, abs=0.05)
+    assert float(failed[1].goal_distance[0]) > 1.0
+    polished = _result_knots(f"{name}_knots.npz", "curriculum_polish0_knots")
+    # The retry started at the polished jump retimed (one knot interval later from knot 1).
+    shift = stages[2]["retime"]["shift"]
+    assert (shift["direction"], shift["index"], shift["length"]) == ("delay", 1, 1)
+    stack, shifts = mc.retime.candidates(polished, 1)
+    retimed = stack[shifts.index(mc.retime.Shift("delay", 1, 1))]
+    np.testing.assert_array_equal(
+        _result_knots(f"{name}_knots.npz", "curriculum_stage2_initial_knots"), retimed
+    )
+    sweep = _result_json(f"{name}_sweep.json")
+    offsets = [-0.0125, -0.01, -0.0025, 0.0, 0.0025, 0.0125]
+    for key, knots in (
+        ("start", _result_knots(f"{name}_knots.npz", "curriculum_stage0_best_knots")),
+        ("polished", polished),
+    ):
+        r = mc.height_sweep(fitness, knots, 0.3375, offsets)
+        recorded = dict(zip(sweep[key]["offsets_m"], sweep[key]["success"], strict=True))
+        assert r["success"] == [recorded[o] for o in offsets], key
+    assert sweep["polished"]["success"].count(True) == 1 and sweep["start"]["success"].count(True) == 4
+
+
 def test_the_gpu_baseline_at_population_4096_is_as_recorded(laikago):
     # Direct CMA-ES on the 0.40 m box at population 4096 on one H100, stopped at generation 70
     # (docs/RESULTS.md): its best, scored by MJX in float32 on the GPU, is a calm stance with the
