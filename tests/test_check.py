@@ -620,6 +620,17 @@ def test_the_seed4_run_from_flat_ground_is_as_recorded(laikago):
     assert stages[4]["generations"] == 0  # the 0.125 m box: solved by the retimed 0.10 m jump
 
 
+def _continuation_record(name, seed, start, key):
+    """A fast-preset run's saved configuration and curriculum record (the CLI's files), checked to
+    have run with ``seed`` from the knots ``key`` of ``{start}_knots.npz``."""
+    saved = _result_json(f"{name}_config.json")
+    assert saved["preset"] == "fast" and saved["config"]["seed"] == seed
+    np.testing.assert_array_equal(
+        np.asarray(saved["initial_knots"], np.float32), _result_knots(f"{start}_knots.npz", key)
+    )
+    return saved, _result_json(f"{name}_metrics.json")["curriculum"]
+
+
 def test_the_seed4_chain_after_the_gated_polish_is_as_recorded(laikago):
     # From the 0.30 m jump that followed the gated polish of seed 4's 0.275 m jump (docs/RESULTS.md,
     # "the rest of that chain"): 0.325 m solved after its failed best was retimed, 0.35 m failed,
@@ -627,16 +638,12 @@ def test_the_seed4_chain_after_the_gated_polish_is_as_recorded(laikago):
     # front of the box with the front feet on it, far short of the goal.
     _, fitness = _fast_preset_fitness(laikago)
     name = "laikago_cpu_native_fast_preset_seed4_cont_0.325-0.40m_from_polished_0.30m"
-    saved = _result_json(f"{name}_config.json")
-    assert saved["preset"] == "fast" and saved["config"]["seed"] == 4
-    np.testing.assert_array_equal(
-        np.asarray(saved["initial_knots"], np.float32),
-        _result_knots(
-            "laikago_cpu_native_64x4_gated_polish_0.275m_then_0.2875_0.30m_seed4_knots.npz",
-            "next_stage1_best_knots",
-        ),
+    _, record = _continuation_record(
+        name,
+        4,
+        "laikago_cpu_native_64x4_gated_polish_0.275m_then_0.2875_0.30m_seed4",
+        "next_stage1_best_knots",
     )
-    record = _result_json(f"{name}_metrics.json")["curriculum"]
     stages = record["stages"]
     np.testing.assert_allclose([s["env"]["box_height"] for s in stages], [0.325, 0.35, 0.3375, 0.35])
     assert [s["planned"] for s in stages] == [0, 1, None, 1]
@@ -656,16 +663,13 @@ def test_the_polish_option_run_from_seed4s_03375m_jump_is_as_recorded(laikago):
     # 12.5 mm (the start: two of them); the 0.35 m retry from it ended astride the box, 0.48 m short.
     _, fitness = _fast_preset_fitness(laikago)
     name = "laikago_cpu_native_fast_preset_polish_failed_seed4_0.3375-0.40m"
-    saved = _result_json(f"{name}_config.json")
-    assert saved["config"]["seed"] == 4 and saved["config"]["polish_failed"]["limit"] == 2
-    np.testing.assert_array_equal(
-        np.asarray(saved["initial_knots"], np.float32),
-        _result_knots(
-            "laikago_cpu_native_fast_preset_seed4_cont_0.325-0.40m_from_polished_0.30m_knots.npz",
-            "curriculum_stage2_best_knots",
-        ),
+    saved, record = _continuation_record(
+        name,
+        4,
+        "laikago_cpu_native_fast_preset_seed4_cont_0.325-0.40m_from_polished_0.30m",
+        "curriculum_stage2_best_knots",
     )
-    record = _result_json(f"{name}_metrics.json")["curriculum"]
+    assert saved["config"]["polish_failed"]["limit"] == 2
     stages = record["stages"]
     np.testing.assert_allclose([s["env"]["box_height"] for s in stages], [0.3375, 0.35, 0.35])
     assert [s["planned"] for s in stages] == [0, 1, 1] and [s["success"] for s in stages] == [
