@@ -102,6 +102,7 @@ def status_lines(out: Path, stage_generations: int, baseline_generations: int, s
       skip: the runs that the run's configuration skips (``"curriculum"``, ``"baseline"``).
     """
     from mjx_curriculum.checkpoint import read_progress
+    from mjx_curriculum.polish import checkpoint_folder
 
     lines = []
     for name, generations in (("curriculum", stage_generations), ("baseline", baseline_generations)):
@@ -114,7 +115,8 @@ def status_lines(out: Path, stage_generations: int, baseline_generations: int, s
             continue
         polish = None
         if found[1].get("polishing") is not None:  # the polish in flight keeps its own checkpoints
-            inner = read_progress(out / "checkpoints" / f"{name}_polish{len(found[1].get('polishes', []))}")
+            k = len(found[1].get("polishes", []))
+            inner = read_progress(checkpoint_folder(out / "checkpoints" / name, k))
             polish = None if inner is None else inner[1]
         lines += _run_lines(name, found[1], generations, polish)
     metrics = out / "metrics.json"

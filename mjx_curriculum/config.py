@@ -335,7 +335,8 @@ class CurriculumConfig:
             return self.generations * stages
         p = self.polish_failed
         per_member = robust_lib.rollouts_per_member(self.fitness_options)
-        polish_rollouts = p.generations * p.population * (p.episodes + 1)  # the gate's nominal one too
+        polish_options = polish_lib.polish_run_config(self, p).fitness_options
+        polish_rollouts = p.generations * p.population * robust_lib.rollouts_per_member(polish_options)
         per_polish = math.ceil(polish_rollouts / (self.resolved_population(task) * per_member))
         return self.generations * (stages + p.limit) + p.limit * per_polish
 

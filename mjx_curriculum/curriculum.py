@@ -226,11 +226,7 @@ def _run(
         that the failed step's retry starts from."""
         solved = next(s for s in stage_results if s.index == entry["stage"])
         k = len(progress_state["polishes"])
-        folder = (
-            None
-            if checkpoint_dir is None
-            else Path(checkpoint_dir).parent / (f"{Path(checkpoint_dir).name}_polish{k}")
-        )
+        folder = None if checkpoint_dir is None else polish_lib.checkpoint_folder(checkpoint_dir, k)
         polish_config = polish_lib.polish_run_config(config, config.polish_failed)
         if not polish_parts:  # one fitness and search for all of the run's polishes: one compile
             polish_parts.extend(_prepare(task, polish_config, "polish", polish_config.generations, mesh))

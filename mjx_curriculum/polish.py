@@ -19,9 +19,17 @@ from __future__ import annotations
 
 import dataclasses
 import math
+from pathlib import Path
 from typing import Any
 
-__all__ = ["PolishConfig", "polish_run_config"]
+__all__ = ["PolishConfig", "checkpoint_folder", "polish_run_config"]
+
+
+def checkpoint_folder(run_folder: str | Path, k: int) -> Path:
+    """Where the k-th polish of the run checkpointed in ``run_folder`` keeps its checkpoints: a
+    sibling, ``<run_folder>_polish<k>`` (e.g. ``checkpoints/curriculum_polish0``)."""
+    run_folder = Path(run_folder)
+    return run_folder.parent / f"{run_folder.name}_polish{k}"
 
 
 @dataclasses.dataclass(frozen=True)
