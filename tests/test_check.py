@@ -703,6 +703,36 @@ def test_the_polish_option_run_from_seed4s_03375m_jump_is_as_recorded(laikago):
     assert sweep["polished"]["success"].count(True) == 1 and sweep["start"]["success"].count(True) == 4
 
 
+def test_the_polish_option_run_from_flat_ground_seed6_so_far_is_as_recorded(laikago):
+    # docs/RESULTS.md, "the fast preset from flat ground with the polish option, seed 6": stopped
+    # inside its second polish. 0 to 0.15 m solved; 0.20 m failed, then, after the 0.15 m jump's
+    # polish, solved on the retry; 0.25 m failed with the front feet on the box, far short.
+    _, fitness = _fast_preset_fitness(laikago)
+    name = "laikago_cpu_native_fast_preset_polish_failed_seed6_from_flat"
+    record, heights = _from_flat_run(name, 6)
+    assert _result_json(f"{name}_config.json")["config"]["polish_failed"]["limit"] == 2
+    np.testing.assert_allclose(heights, [0.0, 0.05, 0.1, 0.15, 0.2, 0.2, 0.25])
+    stages = record["stages"]
+    assert [s["planned"] for s in stages] == [0, 1, 2, 3, 4, 4, 5]
+    assert [s["index"] for s in stages if not s["success"]] == [4, 6]
+    (polish,) = record["polishes"]
+    assert (polish["stage"], polish["failed_stage"], polish["used"]) == (3, 4, True)
+    assert record["stopped"]["polishing"] == {"stage": 5, "failed_stage": 6}
+    failed = _assert_stages_as_recorded(fitness, name, stages)
+    assert float(failed[6].goal_distance[0]) > 1.0
+    assert float(failed[6].final_position[0, 0]) < laikago.box_near_x + 0.1
+    assert all(s["check"]["replay"]["success"] for s in stages if s["success"])
+    # The retry started at the polished 0.15 m jump, retimed (its second half 5 intervals earlier).
+    shift = stages[5]["retime"]["shift"]
+    assert (shift["direction"], shift["index"], shift["length"]) == ("advance", 7, 5)
+    polished = _result_knots(f"{name}_knots.npz", "curriculum_polish0_knots")
+    stack, shifts = mc.retime.candidates(polished, 5)
+    np.testing.assert_array_equal(
+        _result_knots(f"{name}_knots.npz", "curriculum_stage5_initial_knots"),
+        stack[shifts.index(mc.retime.Shift("advance", 7, 5))],
+    )
+
+
 def test_the_gpu_baseline_at_population_4096_is_as_recorded(laikago):
     # Direct CMA-ES on the 0.40 m box at population 4096 on one H100, stopped at generation 70
     # (docs/RESULTS.md): its best, scored by MJX in float32 on the GPU, is a calm stance with the
