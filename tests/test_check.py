@@ -722,7 +722,7 @@ def test_the_polish_option_run_from_flat_ground_seed6_so_far_is_as_recorded(laik
     assert float(failed[6].goal_distance[0]) > 1.0
     assert float(failed[6].final_position[0, 0]) < laikago.box_near_x + 0.1
     assert all(s["check"]["replay"]["success"] for s in stages if s["success"])
-    # The retry started at the polished 0.15 m jump, retimed (its second half 5 intervals earlier).
+    # The retry started at the polished 0.15 m jump, retimed (knots 7 to 11 dropped).
     shift = stages[5]["retime"]["shift"]
     assert (shift["direction"], shift["index"], shift["length"]) == ("advance", 7, 5)
     polished = _result_knots(f"{name}_knots.npz", "curriculum_polish0_knots")
