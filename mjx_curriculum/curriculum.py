@@ -231,6 +231,12 @@ def _run(
         if not polish_parts:  # one fitness and search for all of the run's polishes: one compile
             polish_parts.extend(_prepare(task, polish_config, "polish", polish_config.generations, mesh))
         outer = host.progress, host.solved  # the polish reports as its own run
+        reported = progress
+        if progress is not None:  # its one stage is reported as the stage it polishes
+
+            def reported(p: Progress) -> None:
+                progress(p._replace(stage=solved.index))
+
         try:
             r = _run(
                 task,
@@ -240,7 +246,7 @@ def _run(
                 polish_config.generations,
                 False,
                 folder,
-                progress,
+                reported,
                 mesh,
                 solved.best_knots,
                 tuple(polish_parts),

@@ -29,8 +29,8 @@ _JSON_NAMES = {"wall_time": "wall_time_s", "body_contact_time": "body_contact_ti
 class Progress(NamedTuple):
     """One generation's report to the host, for progress bars."""
 
-    run: str  # "curriculum" or "baseline"
-    stage: int
+    run: str  # "curriculum", "baseline" or "polish"
+    stage: int  # a polish's: the stage whose best it polishes
     generation: int
     generations: int
     best_utility: float

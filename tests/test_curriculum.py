@@ -900,13 +900,17 @@ def test_polish_failed_then_a_split_starts_from_the_polished_jump(polish_limited
     easy, reset = polish_limited
     reset(boost=1.5)  # a polished 0.03 m step grows to 0.045 m: short of the 0.05 m steps
     config = mc.CurriculumConfig(**dict(TINY, generations=2), polish_failed=TINY_POLISH, split_failed=3)
-    r = mc.run_curriculum(easy, config)
+    seen = []
+    r = mc.run_curriculum(easy, config, progress=seen.append)
     heights = [0.0, 0.05, 0.05, 0.025, 0.05, 0.1, 0.1, 0.075, 0.1]
     assert [s.env["box_height"] for s in r.stages] == pytest.approx(heights)
     assert [s.success for s in r.stages] == [True, False, False, True, True, False, False, True, True]
     assert [s.planned for s in r.stages] == [0, 1, 1, None, 1, 2, 2, None, 2]
     # A stage is polished once: the retry's failure splits, and the split starts from the polished jump.
     assert [(p["stage"], p["failed_stage"]) for p in r.polishes] == [(0, 1), (4, 5)]
+    # Each polish reports its generations under the stage it polishes.
+    polish_reports = [(p.stage, p.generation) for p in seen if p.run == "polish"]
+    assert polish_reports == [(0, 1), (0, 2), (4, 1), (4, 2)]
     np.testing.assert_array_equal(r.stages[3].initial_knots, np.asarray(r.polishes[0]["knots"], np.float32))
     np.testing.assert_array_equal(r.stages[7].initial_knots, np.asarray(r.polishes[1]["knots"], np.float32))
     assert r.solved
