@@ -733,6 +733,42 @@ def test_the_polish_option_run_from_flat_ground_seed6_so_far_is_as_recorded(laik
     )
 
 
+def test_the_h200_fast_preset_run_from_flat_ground_is_as_recorded(laikago):
+    # docs/RESULTS.md, "the fast preset from flat ground on one H200": MJX at population 2048,
+    # seed 0, two device calls, stopped at generation 70 of the 0.15 m box. The 0 and 0.05 m bests
+    # are calm enough that float64 C MuJoCo here scores them as the run's C replay on the H200's
+    # host did; the 0.10 m best is not: knots 1e-6 rad apart both succeed and fail.
+    _, fitness = _fast_preset_fitness(laikago)
+    name = "laikago_h200_mjx_fast_preset_from_flat_seed0"
+    record = _result_json(f"{name}_metrics.json")
+    assert record["device"] == "NVIDIA H200" and record["baseline"] is None and record["stopped"]
+    run = record["curriculum"]
+    assert (run["backend"], run["population"], run["planned_stages"]) == ("mjx", 2048, 12)
+    config = mc.CurriculumConfig.from_dict(_result_json(f"{name}_config.json")["config"])
+    assert (config.population, config.seed, config.backend) == (2048, 0, "mjx")
+    assert config.fitness_options == fitness.options
+    stages = run["stages"]
+    assert [s["env"]["box_height"] for s in stages] == [0.0, 0.05, 0.1]
+    assert [s["generations"] for s in stages] == [35, 45, 15] and all(s["success"] for s in stages)
+    assert all(s["check"]["replay"]["success"] for s in stages)
+    assert run["stopped"]["stage"] == 3 and run["stopped"]["generation"] == 70
+    assert run["env_steps"] >= (35 + 45 + 15 + 70) * 2048 * 2000
+    for s in stages:
+        curve = _result_knots(f"{name}_knots.npz", f"curriculum_stage{s['index']}_best_per_generation")
+        assert len(curve) == s["generations"]
+    for s, tol in zip(stages[:2], (1e-3, 0.1), strict=True):
+        best = _result_knots(f"{name}_knots.npz", f"curriculum_stage{s['index']}_best_knots")
+        m = fitness.metrics(best[None], s["env"]["box_height"])
+        assert bool(m.success[0])
+        assert float(m.utility[0]) == pytest.approx(s["check"]["replay"]["utility"], abs=tol)
+    best = _result_knots(f"{name}_knots.npz", "curriculum_stage2_best_knots")
+    noise = np.random.default_rng(0).standard_normal((15, *best.shape)).astype(np.float32)
+    m = fitness.metrics(np.concatenate([best[None], best + np.float32(1e-6) * noise]), 0.1)
+    success = np.asarray(m.success)
+    assert 0 < success.sum() < len(success), success
+    assert stages[2]["check"]["perturbed"]["diverged"] > 0
+
+
 def test_the_gpu_baseline_at_population_4096_is_as_recorded(laikago):
     # Direct CMA-ES on the 0.40 m box at population 4096 on one H100, stopped at generation 70
     # (docs/RESULTS.md): its best, scored by MJX in float32 on the GPU, is a calm stance with the
