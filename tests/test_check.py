@@ -742,6 +742,7 @@ def test_the_h200_fast_preset_run_from_flat_ground_is_as_recorded(laikago):
     name = "laikago_h200_mjx_fast_preset_from_flat_seed0"
     record = _result_json(f"{name}_metrics.json")
     assert record["device"] == "NVIDIA H200" and record["baseline"] is None and record["stopped"]
+    jsonschema.validate(record, report.METRICS_SCHEMA)
     run = record["curriculum"]
     assert (run["backend"], run["population"], run["planned_stages"]) == ("mjx", 2048, 12)
     config = mc.CurriculumConfig.from_dict(_result_json(f"{name}_config.json")["config"])
