@@ -703,24 +703,31 @@ def test_the_polish_option_run_from_seed4s_03375m_jump_is_as_recorded(laikago):
     assert sweep["polished"]["success"].count(True) == 1 and sweep["start"]["success"].count(True) == 4
 
 
-def test_the_polish_option_run_from_flat_ground_seed6_so_far_is_as_recorded(laikago):
-    # docs/RESULTS.md, "the fast preset from flat ground with the polish option, seed 6": stopped
-    # inside its second polish. 0 to 0.15 m solved; 0.20 m failed, then, after the 0.15 m jump's
-    # polish, solved on the retry; 0.25 m failed with the front feet on the box, far short.
+def test_the_polish_option_run_from_flat_ground_seed6_is_as_recorded(laikago):
+    # docs/RESULTS.md, "the fast preset from flat ground with the polish option, seed 6": 0 to
+    # 0.15 m solved; 0.20 m failed, then, after the 0.15 m jump's polish, solved on the retry; 0.25 m
+    # failed with the front feet on the box, far short, again after the 0.20 m jump's polish (which
+    # returned it unchanged); the 0.225 and 0.2125 m steps below it failed, and no smaller split.
     _, fitness = _fast_preset_fitness(laikago)
     name = "laikago_cpu_native_fast_preset_polish_failed_seed6_from_flat"
     record, heights = _from_flat_run(name, 6)
     assert _result_json(f"{name}_config.json")["config"]["polish_failed"]["limit"] == 2
-    np.testing.assert_allclose(heights, [0.0, 0.05, 0.1, 0.15, 0.2, 0.2, 0.25])
+    np.testing.assert_allclose(heights, [0.0, 0.05, 0.1, 0.15, 0.2, 0.2, 0.25, 0.25, 0.225, 0.2125])
     stages = record["stages"]
-    assert [s["planned"] for s in stages] == [0, 1, 2, 3, 4, 4, 5]
-    assert [s["index"] for s in stages if not s["success"]] == [4, 6]
-    (polish,) = record["polishes"]
-    assert (polish["stage"], polish["failed_stage"], polish["used"]) == (3, 4, True)
-    assert record["stopped"]["polishing"] == {"stage": 5, "failed_stage": 6}
+    assert [s["planned"] for s in stages] == [0, 1, 2, 3, 4, 4, 5, 5, None, None]
+    assert [s["index"] for s in stages if not s["success"]] == [4, 6, 7, 8, 9]
+    assert record["stopped"] is None and not record["solved"] and record["failed_stage"] == 6
+    first, second = record["polishes"]
+    assert (first["stage"], first["failed_stage"], first["used"], first["changed"]) == (3, 4, True, True)
+    assert (second["stage"], second["failed_stage"], second["used"], second["changed"]) == (5, 6, True, False)
+    np.testing.assert_array_equal(
+        _result_knots(f"{name}_knots.npz", "curriculum_polish1_knots"),
+        _result_knots(f"{name}_knots.npz", "curriculum_stage5_best_knots"),
+    )
     failed = _assert_stages_as_recorded(fitness, name, stages)
-    assert float(failed[6].goal_distance[0]) > 1.0
-    assert float(failed[6].final_position[0, 0]) < laikago.box_near_x + 0.1
+    for i in (6, 7):
+        assert float(failed[i].goal_distance[0]) > 1.0
+        assert float(failed[i].final_position[0, 0]) < laikago.box_near_x + 0.1
     assert all(s["check"]["replay"]["success"] for s in stages if s["success"])
     # The retry started at the polished 0.15 m jump, retimed (knots 7 to 11 dropped).
     shift = stages[5]["retime"]["shift"]
@@ -730,6 +737,11 @@ def test_the_polish_option_run_from_flat_ground_seed6_so_far_is_as_recorded(laik
     np.testing.assert_array_equal(
         _result_knots(f"{name}_knots.npz", "curriculum_stage5_initial_knots"),
         stack[shifts.index(mc.retime.Shift("advance", 7, 5))],
+    )
+    # The second 0.25 m try started where the first did: the unchanged 0.20 m jump, retimed alike.
+    np.testing.assert_array_equal(
+        _result_knots(f"{name}_knots.npz", "curriculum_stage7_initial_knots"),
+        _result_knots(f"{name}_knots.npz", "curriculum_stage6_initial_knots"),
     )
 
 
