@@ -15,6 +15,9 @@ import logging
 from pathlib import Path
 from typing import Any
 
+import jax
+import jax.numpy as jnp
+import numpy as np
 import orbax.checkpoint as ocp
 
 __all__ = ["CheckpointMismatchError", "Checkpointer", "fingerprint", "read_checkpoint", "read_progress"]
@@ -50,6 +53,26 @@ def read_checkpoint(folder: str | Path) -> tuple[int, dict[str, Any], Any] | Non
     return _read_latest(folder, carry=True)
 
 
+def _local_template(path: Path) -> Any:
+    """The saved tree's shapes and dtypes, placed on this process's first device: a checkpoint
+    written on other hardware (a GPU run's, read on a CPU) restores here all the same."""
+    absl = logging.getLogger("absl")
+    level = absl.level
+    absl.setLevel(logging.ERROR)  # orbax warns that an item folder has no metadata file of its own
+    try:
+        meta = ocp.StandardCheckpointer().metadata(path)
+    finally:
+        absl.setLevel(level)
+    meta = getattr(meta, "item_metadata", meta)
+    tree = getattr(meta, "tree", meta)
+    device = jax.sharding.SingleDeviceSharding(jax.devices()[0])
+    return jax.tree.map(
+        lambda m: jax.ShapeDtypeStruct(m.shape, m.dtype, sharding=device),
+        tree,
+        is_leaf=lambda m: hasattr(m, "shape") and hasattr(m, "dtype"),
+    )
+
+
 def _read_latest(folder: str | Path, carry: bool) -> tuple | None:
     folder = Path(folder).absolute()
     if not folder.is_dir():
@@ -67,7 +90,7 @@ def _read_latest(folder: str | Path, carry: bool) -> tuple | None:
             return None
         items = {"progress": ocp.args.JsonRestore()}
         if carry:
-            items["state"] = ocp.args.StandardRestore()  # no template: the saved tree as it is
+            items["state"] = ocp.args.StandardRestore(_local_template(folder / str(step) / "state"))
         restored = manager.restore(step, args=ocp.args.Composite(**items))
         return (step, restored.progress, restored.state) if carry else (step, restored.progress)
     finally:
@@ -132,7 +155,10 @@ class Checkpointer:
                 state=ocp.args.StandardRestore(template), progress=ocp.args.JsonRestore()
             ),
         )
-        return restored.state, restored.progress
+        # Uncommitted, as a fresh carry is: jit keys its cache on commitment too, and a committed
+        # restored carry would compile the search's generations a second time.
+        state = jax.tree.map(lambda v: jnp.asarray(np.asarray(v)), restored.state)
+        return state, restored.progress
 
     def close(self) -> None:
         self._manager.close()

@@ -72,7 +72,10 @@ class Search:
             keep = lambda new, old: jnp.where(has_previous, old.astype(new.dtype), new)  # noqa: E731
             c, b, d = covariance
             state = state.replace(C=keep(state.C, c), B=keep(state.B, b), D=keep(state.D, d))
-        return state
+        # Strongly typed, as a carry restored from a checkpoint is and as the generations' scan
+        # returns it: one signature for every chunk, so nothing is compiled again after a resume,
+        # a new stage or a stage's first chunk.
+        return jax.tree.map(lambda v: v.astype(v.dtype), state)
 
     def covariance_of(self, state: Any | None) -> tuple:
         """(C, B, D) of a CMA-family state as float32 (identity when ``state`` is None or has none)."""

@@ -626,6 +626,62 @@ def test_ctrl_c_wrapped_by_xla_is_a_keyboard_interrupt(tiny_task, monkeypatch):
         mc.run_curriculum(tiny_task, mc.CurriculumConfig(**TINY))
 
 
+def test_a_compile_that_fails_while_a_stop_is_pending_is_the_stop(tiny_task, tmp_path, monkeypatch):
+    # A terminal's Ctrl-C reaches the whole process group: on a GPU the compiler's ptxas dies with
+    # it and the compile fails. With a stop pending that failure is the stop, and the run resumes.
+    config = mc.CurriculumConfig(**dict(TINY, generations=4, checkpoint_every=2), continue_on_failure=True)
+    real = search_lib.Search
+
+    class KilledCompiler(real):
+        def __init__(self, *args, **kwargs):
+            super().__init__(*args, **kwargs)
+            advance = self.advance
+
+            def advance_or_fail(carry, env, stage, start, *a, **k):
+                if int(stage) == 1:
+                    mc.request_stop()
+                    raise cur.jax.errors.JaxRuntimeError("INTERNAL: ptxas exited with non-zero error code 2")
+                return advance(carry, env, stage, start, *a, **k)
+
+            self.advance = advance_or_fail
+
+    monkeypatch.setattr(search_lib, "Search", KilledCompiler)
+    with pytest.raises(KeyboardInterrupt) as stop:
+        mc.run_curriculum(tiny_task, config, checkpoint_dir=tmp_path / "c")
+    assert "ptxas" in str(stop.value.__cause__)
+    assert not search_lib.host.interrupted  # the request was answered
+    monkeypatch.setattr(search_lib, "Search", real)
+    seen = []
+    resumed = mc.run_curriculum(tiny_task, config, checkpoint_dir=tmp_path / "c", progress=seen.append)
+    assert (seen[0].stage, seen[0].generation) == (1, 1)  # from stage 1's saved start
+    reference = mc.run_curriculum(tiny_task, config)
+    assert [s.generations for s in resumed.stages] == [s.generations for s in reference.stages]
+    for a, b in zip(resumed.stages, reference.stages, strict=True):
+        np.testing.assert_array_equal(a.best_knots, b.best_knots)
+
+
+def test_a_resumed_run_compiles_the_generations_once(tiny_task, tmp_path, compiled_names):
+    # A restored carry has a fresh one's types and placement, and every chunk's carry has the
+    # same: a run compiles its generations once, and so does the run that resumes it, stages and
+    # chunks after the resume included. (A population of its own: no program compiled by another
+    # test is reused from jax's in-memory cache.)
+    config = mc.CurriculumConfig(
+        **dict(TINY, generations=4, checkpoint_every=2, population=10), continue_on_failure=True
+    )
+
+    def ask(p):
+        if (p.stage, p.generation) == (1, 1):
+            mc.request_stop()
+
+    with pytest.raises(KeyboardInterrupt):
+        mc.run_curriculum(tiny_task, config, checkpoint_dir=tmp_path / "c", progress=ask)
+    assert compiled_names().count("jit(_advance)") == 1  # stage 0's two chunks and stage 1's first
+    seen = []
+    result = mc.run_curriculum(tiny_task, config, checkpoint_dir=tmp_path / "c", progress=seen.append)
+    assert (seen[0].stage, seen[0].generation) == (1, 3) and len(result.stages) == 3
+    assert compiled_names().count("jit(_advance)") == 2
+
+
 def test_stage_result_json_round_trip_and_older_records():
     arrays = {
         "best_knots": np.arange(6, dtype=np.float32).reshape(3, 2),
