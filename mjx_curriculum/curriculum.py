@@ -468,7 +468,11 @@ def _run(
                     _stop()
         except jax.errors.JaxRuntimeError as e:
             # Ctrl-C inside a host callback (the native rollout, say) reaches here wrapped by XLA.
-            if "KeyboardInterrupt" in str(e):
+            # A terminal's Ctrl-C also reaches the compiler's own processes (ptxas, on a GPU): one
+            # killed while a stop is pending fails that compile. Either way the stop was asked for,
+            # and the last checkpoint stands.
+            if "KeyboardInterrupt" in str(e) or host.interrupted:
+                host.interrupted = False  # the request is answered
                 raise KeyboardInterrupt from e
             raise
         finally:
