@@ -249,6 +249,18 @@ def _check_config(args, mc):
         _fail(str(e))
 
 
+def _use_compile_cache(folder: Path, jax) -> None:
+    """Point jax's persistent compilation cache at ``folder`` (made if missing), before any compile."""
+    try:
+        folder.mkdir(parents=True, exist_ok=True)
+        probe = folder / ".write-test"
+        probe.write_text("")
+        probe.unlink()
+    except OSError as e:
+        _fail(f"cannot write to the --compile-cache folder {folder}: {e.strerror or e}")
+    jax.config.update("jax_compilation_cache_dir", str(folder))
+
+
 def _prepare_out(args, task_name: str) -> Path:
     out = args.out or Path("runs") / f"{task_name}-{datetime.datetime.now():%Y%m%d-%H%M%S}"
     if args.resume:
@@ -398,6 +410,8 @@ def main(task_name: str, description: str, argv=None) -> int:
     _native_jax_on_cpu(args)
     import jax
 
+    if args.compile_cache is not None:
+        _use_compile_cache(args.compile_cache, jax)
     import mjx_curriculum as mc
     from mjx_curriculum import report
 

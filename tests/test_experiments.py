@@ -5,6 +5,7 @@ import signal
 import sys
 import time
 
+import jax
 import jsonschema
 import numpy as np
 import pytest
@@ -454,6 +455,56 @@ def test_a_signal_delivered_twice_at_once_is_one_stop():
     now[0] += _terminal.REPEAT_WINDOW_S  # a deliberate second one, later
     stopper(signal.SIGINT)
     assert asked == [True] and stopped == [True]
+
+
+def test_unwritable_compile_cache_exits_2(tmp_path, capsys):
+    (tmp_path / "file").write_text("")
+    with pytest.raises(SystemExit) as exc:
+        _cli.main(
+            "laikago_jump",
+            "test",
+            [*FAST, "--out", str(tmp_path / "x"), "--compile-cache", str(tmp_path / "file" / "c")],
+        )
+    assert exc.value.code == 2
+    err = capsys.readouterr().err.strip()
+    assert "--compile-cache" in err and len(err.splitlines()) == 1
+    assert jax.config.jax_compilation_cache_dir is None  # refused before anything was changed
+
+
+def test_compile_cache_is_written_and_then_read(tmp_path):
+    """In processes of their own (jax reads the setting once, at its first compile): the first run
+    stores its programs, the second, of the same shapes, loads them (jax's debug log says so for
+    each) and stores nothing new."""
+    import subprocess
+
+    cache = tmp_path / "cache"
+    flags = ["--backend", "native", "--population", "4", "--generations", "2", "--stages", "1"]
+    flags += [
+        "--duration",
+        "0.04",
+        "--skip-baseline",
+        "--no-video",
+        "--no-check",
+        "--compile-cache",
+        str(cache),
+    ]
+    env = dict(
+        os.environ, JAX_PERSISTENT_CACHE_MIN_COMPILE_TIME_SECS="0", JAX_DEBUG_LOG_MODULES="jax._src.compiler"
+    )
+    entries, hits = [], []
+    for i in range(2):
+        run = subprocess.run(
+            [sys.executable, "-m", "experiments.laikago_jump", *flags, "--out", str(tmp_path / f"r{i}")],
+            env=env,
+            capture_output=True,
+            text=True,
+            check=True,
+        )
+        entries.append(sorted(p.name for p in cache.iterdir()))
+        hits.append(run.stderr.count("Persistent compilation cache hit"))
+    assert entries[0] and entries[1] == entries[0]
+    # The first run loads only the programs it compiled twice itself; the second, the rest too.
+    assert hits[1] > hits[0] + len(entries[0]) // 2, hits
 
 
 def test_signals_are_answered_while_a_chunk_runs(tmp_path):
