@@ -747,9 +747,10 @@ def test_the_polish_option_run_from_flat_ground_seed6_is_as_recorded(laikago):
 
 def test_the_h200_fast_preset_run_from_flat_ground_is_as_recorded(laikago):
     # docs/RESULTS.md, "the fast preset from flat ground on one H200": MJX at population 2048,
-    # seed 0, two device calls, stopped at generation 70 of the 0.15 m box. The 0 and 0.05 m bests
-    # are calm enough that float64 C MuJoCo here scores them as the run's C replay on the H200's
-    # host did; the 0.10 m best is not: knots 1e-6 rad apart both succeed and fail.
+    # seed 0, five device calls, stopped at the 0.20 m stage's start. The 0 and 0.05 m bests are
+    # calm enough that float64 C MuJoCo here scores them as the run's C replay on the H200's host
+    # did; the 0.10 m best is not: knots 1e-6 rad apart both succeed and fail. The 0.15 m best, a
+    # success on MJX, fails in C MuJoCo there and here alike, whatever the last bits of its knots.
     _, fitness = _fast_preset_fitness(laikago)
     name = "laikago_h200_mjx_fast_preset_from_flat_seed0"
     record = _result_json(f"{name}_metrics.json")
@@ -761,25 +762,56 @@ def test_the_h200_fast_preset_run_from_flat_ground_is_as_recorded(laikago):
     assert (config.population, config.seed, config.backend) == (2048, 0, "mjx")
     assert config.fitness_options == fitness.options
     stages = run["stages"]
-    assert [s["env"]["box_height"] for s in stages] == [0.0, 0.05, 0.1]
-    assert [s["generations"] for s in stages] == [35, 45, 15] and all(s["success"] for s in stages)
-    assert all(s["check"]["replay"]["success"] for s in stages)
-    assert run["stopped"]["stage"] == 3 and run["stopped"]["generation"] == 70
-    assert run["env_steps"] >= (35 + 45 + 15 + 70) * 2048 * 2000
+    assert [s["env"]["box_height"] for s in stages] == [0.0, 0.05, 0.1, 0.15]
+    assert [s["generations"] for s in stages] == [35, 45, 15, 300] and all(s["success"] for s in stages)
+    assert [s["check"]["replay"]["success"] for s in stages] == [True, True, True, False]
+    # The 0.15 m stage was solved by the retime of its failed best, not by its search.
+    assert stages[3]["final_retime"]["success"] and stages[3]["restarts"] == 1
+    assert stages[3]["final_retime"]["utility_before"] < -200 < stages[3]["best_utility"]
+    assert run["stopped"]["stage"] == 4 and run["stopped"]["generation"] == 0
+    assert run["stopped"]["env"]["box_height"] == 0.2
+    assert run["env_steps"] >= (35 + 45 + 15 + 300) * 2048 * 2000
     for s in stages:
         curve = _result_knots(f"{name}_knots.npz", f"curriculum_stage{s['index']}_best_per_generation")
         assert len(curve) == s["generations"]
-    for s in stages[:2]:  # J -16.2585 and -19.52 here, -16.2588 and -19.45 on the H200's host
+    for s in [*stages[:2], stages[3]]:  # J -16.2585, -19.52, -230.47 here; -16.2588, -19.45, -230.58 there
         best = _result_knots(f"{name}_knots.npz", f"curriculum_stage{s['index']}_best_knots")
         m = fitness.metrics(best[None], s["env"]["box_height"])
-        assert bool(m.success[0])
+        assert bool(m.success[0]) == s["check"]["replay"]["success"]
         assert float(m.utility[0]) == pytest.approx(s["check"]["replay"]["utility"], rel=0.01)
+    rng = np.random.default_rng(0)
     best = _result_knots(f"{name}_knots.npz", "curriculum_stage2_best_knots")
-    noise = np.random.default_rng(0).standard_normal((15, *best.shape)).astype(np.float32)
+    noise = rng.standard_normal((15, *best.shape)).astype(np.float32)
     m = fitness.metrics(np.concatenate([best[None], best + np.float32(1e-6) * noise]), 0.1)
     success = np.asarray(m.success)
     assert 0 < success.sum() < len(success), success
     assert stages[2]["check"]["perturbed"]["diverged"] > 0
+    best = _result_knots(f"{name}_knots.npz", "curriculum_stage3_best_knots")
+    m = fitness.metrics(best + np.float32(1e-6) * noise, 0.15)
+    assert not np.asarray(m.success).any()
+    np.testing.assert_allclose(np.asarray(m.utility), stages[3]["check"]["replay"]["utility"], rtol=0.01)
+
+
+def test_a_gpu_run_folder_reads_on_this_cpu(tmp_path, laikago):
+    # The H200 run's folder, checkpoints and all: the stopped run's result reads here although
+    # its arrays were saved on a GPU, and it is the record's.
+    import tarfile
+
+    name = "laikago_h200_mjx_fast_preset_from_flat_seed0"
+    with tarfile.open(RESULTS / f"{name}_run.tar.gz") as tar:
+        tar.extractall(tmp_path, filter="data")
+    folder = tmp_path / "run6"
+    saved = json.loads((folder / "config.json").read_text())
+    task = dataclasses.replace(laikago, max_body_contact=saved["max_body_contact"])
+    config = mc.CurriculumConfig.from_dict(saved["config"])
+    part = mc.stopped_result(task, config, folder / "checkpoints" / "curriculum")
+    record = _result_json(f"{name}_metrics.json")["curriculum"]
+    assert [s.generations for s in part.stages] == [s["generations"] for s in record["stages"]]
+    assert part.stopped["stage"] == record["stopped"]["stage"] == 4
+    assert part.stopped["best_knots"].shape == (20, 6)
+    np.testing.assert_array_equal(
+        part.stopped["best_knots"], _result_knots(f"{name}_knots.npz", "curriculum_stopped_best_knots")
+    )
 
 
 def test_the_gpu_baseline_at_population_4096_is_as_recorded(laikago):
