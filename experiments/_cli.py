@@ -249,15 +249,20 @@ def _check_config(args, mc):
         _fail(str(e))
 
 
-def _use_compile_cache(folder: Path, jax) -> None:
-    """Point jax's persistent compilation cache at ``folder`` (made if missing), before any compile."""
+def _writable_folder(folder: Path, what: str) -> None:
+    """Make ``folder`` if missing and check that it takes files; else fail naming ``what``."""
     try:
         folder.mkdir(parents=True, exist_ok=True)
         probe = folder / ".write-test"
         probe.write_text("")
         probe.unlink()
     except OSError as e:
-        _fail(f"cannot write to the --compile-cache folder {folder}: {e.strerror or e}")
+        _fail(f"cannot write to {what}{folder}: {e.strerror or e}")
+
+
+def _use_compile_cache(folder: Path, jax) -> None:
+    """Point jax's persistent compilation cache at ``folder`` (made if missing), before any compile."""
+    _writable_folder(folder, "the --compile-cache folder ")
     jax.config.update("jax_compilation_cache_dir", str(folder))
 
 
@@ -269,13 +274,7 @@ def _prepare_out(args, task_name: str) -> Path:
         return out
     if out.exists() and any(out.iterdir()):
         _fail(f"{out} is not empty; pass --resume to continue it or choose another --out")
-    try:
-        out.mkdir(parents=True, exist_ok=True)
-        probe = out / ".write-test"
-        probe.write_text("")
-        probe.unlink()
-    except OSError as e:
-        _fail(f"cannot write to {out}: {e.strerror or e}")
+    _writable_folder(out, "")
     return out
 
 

@@ -9,6 +9,7 @@ process killed at any moment leaves the previous checkpoint intact.
 
 from __future__ import annotations
 
+import contextlib
 import hashlib
 import json
 import logging
@@ -53,16 +54,23 @@ def read_checkpoint(folder: str | Path) -> tuple[int, dict[str, Any], Any] | Non
     return _read_latest(folder, carry=True)
 
 
+@contextlib.contextmanager
+def _quiet_absl():
+    """Orbax's absl warnings off (errors still shown) for the block."""
+    absl = logging.getLogger("absl")
+    level = absl.level
+    absl.setLevel(logging.ERROR)
+    try:
+        yield
+    finally:
+        absl.setLevel(level)
+
+
 def _local_template(path: Path) -> Any:
     """The saved tree's shapes and dtypes, placed on this process's first device: a checkpoint
     written on other hardware (a GPU run's, read on a CPU) restores here all the same."""
-    absl = logging.getLogger("absl")
-    level = absl.level
-    absl.setLevel(logging.ERROR)  # orbax warns that an item folder has no metadata file of its own
-    try:
+    with _quiet_absl():  # orbax warns that an item folder has no metadata file of its own
         meta = ocp.StandardCheckpointer().metadata(path)
-    finally:
-        absl.setLevel(level)
     meta = getattr(meta, "item_metadata", meta)
     tree = getattr(meta, "tree", meta)
     device = jax.sharding.SingleDeviceSharding(jax.devices()[0])
@@ -77,13 +85,8 @@ def _read_latest(folder: str | Path, carry: bool) -> tuple | None:
     folder = Path(folder).absolute()
     if not folder.is_dir():
         return None
-    absl = logging.getLogger("absl")
-    level = absl.level
-    absl.setLevel(logging.ERROR)  # orbax warns that a read-only manager neither creates nor saves
-    try:
+    with _quiet_absl():  # orbax warns that a read-only manager neither creates nor saves
         manager = ocp.CheckpointManager(folder, options=ocp.CheckpointManagerOptions(read_only=True))
-    finally:
-        absl.setLevel(level)
     try:
         step = manager.latest_step()
         if step is None:
