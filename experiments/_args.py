@@ -284,9 +284,9 @@ def build_parser(task_name: str, description: str) -> argparse.ArgumentParser:
         metavar="DIR",
         help="keep the compiled XLA programs in DIR (jax's persistent compilation cache): a resumed or "
         "repeated run of the same shapes on the same machine loads them instead of compiling; on one "
-        "H200, resuming a Laikago MJX run inside a stage compiled for 2.6 s from it against 26 s without. On a CPU jax stores no "
-        "program with a host callback, so the native backend's search compiles each time (default: "
-        "the folder in JAX_COMPILATION_CACHE_DIR if set, else none)",
+        "H200, resuming a Laikago MJX run inside a stage compiled for 2.6 s from it against 26 s "
+        "without. On a CPU jax stores no program with a host callback, so the native backend's "
+        "search compiles each time (default: the folder in JAX_COMPILATION_CACHE_DIR if set, else none)",
     )
     p.add_argument(
         "--status",
