@@ -175,8 +175,9 @@ def build_parser(task_name: str, description: str) -> argparse.ArgumentParser:
         default=None,
         help="end a stage at the first checkpoint where its best member succeeds (time to solve); "
         "looked at before the first generation (a warm start that already succeeds runs none) and "
-        "then at every checkpoint; without --checkpoint-every, every 10 generations. On in the fast "
-        "preset; --no-stop-when-solved runs every stage its whole --generations",
+        "then at every checkpoint; without --checkpoint-every, every 10 generations. A look that "
+        "scores the best lower than the search's batch did (an MJX outlier) keeps the lower score. "
+        "On in the fast preset; --no-stop-when-solved runs every stage its whole --generations",
     )
     p.add_argument(
         "--restart-patience",

@@ -111,7 +111,9 @@ class CurriculumConfig:
         first generation (a warm start that already succeeds runs none), then one
         at each chunk boundary (every ``checkpoint_every`` generations); the
         baseline likewise stops once solved. Measures time to solve; the stage's
-        ``generations`` is what ran (0 for a start that succeeded).
+        ``generations`` is what ran (0 for a start that succeeded). A look that
+        scores the best lower than the search's batch did keeps the lower score
+        (an MJX outlier; ``mjx_curriculum.curriculum``, the stage's ``rescores``).
       restart_patience: restart the strategy (see the module docstring) after
         this many generations without a better best member; default none
         (never). The stage's generation budget is unchanged.

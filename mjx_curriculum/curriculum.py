@@ -26,6 +26,17 @@ stage's best is then refined by gradient ascent through MJX
 (``mjx_curriculum.refine``); the refined knots replace it only if they score
 higher and keep a success a success.
 
+A stage's best so far is kept with the utility that the search's batch gave
+it. With ``stop_when_solved`` the best is also evaluated alone at each look,
+and that evaluation decides the stage. On MJX a chaotic jump's two scores can
+differ by hundreds (float32, a batch of one against one of thousands: a
+lucky outlier of a single generation). A look that scores the best lower than
+the batch did keeps the lower score, so the search's later members can
+replace it. Without that, a stage could end after hundreds of generations still
+holding a best that no single evaluation accepts. The native backend repeats
+its scores exactly and never rescores; a robust objective (perturbed
+episodes) is not the look's nominal utility and is never rescored either.
+
 Compilation: one jitted program advances the search by ``chunk`` generations
 (:mod:`mjx_curriculum.search`). The stage's environment and the number of active
 generations are traced arguments, so the driver below runs that single compiled
@@ -214,6 +225,24 @@ def _run(
         }
         return (batch[choice], chosen, info) if choice else (knots, m, info)
 
+    def rescored(carry: dict, utility: float) -> dict:
+        """``carry`` with its best's utility lowered to ``utility``, the look's evaluation of the
+        same knots, where that is lower (module docstring); counted in the stage's ``rescores``."""
+        if search.robust:
+            return carry
+        recorded = float(carry["best_utility"])
+        utility = utility if np.isfinite(utility) else float(np.finfo(np.float32).min)
+        if not utility < recorded - _RESCORE_TOL:
+            return carry
+        progress_state["rescores"] += 1
+        # Strongly typed and uncommitted, as the chunk left it: the next chunk reuses its program.
+        score = jnp.asarray(np.float32(utility))
+        new = {**carry, "best_utility": score}
+        if "patience_ref" in carry and float(carry["patience_ref"]) == recorded:
+            # The attempt's best is that same outlier: its progress is measured from the new score.
+            new["patience_ref"] = score
+        return new
+
     polish_parts: list = []  # the polishes' fitness and search, made at the first polish
 
     def start_of(solved: StageResult) -> np.ndarray:
@@ -291,7 +320,9 @@ def _run(
         progress_state["initial_utility"] = utility_of(warm, next_env)
         progress_state["initial_knots"] = warm_knots.reshape(-1).tolist()
         new = fresh_carry(next_stage, warm, carry["es"], objective_of(warm, next_env, next_stage))
-        progress_state.update(stage=next_stage, generation=0, best=[], mean=[], sigma=[], stage_elapsed=0.0)
+        progress_state.update(
+            stage=next_stage, generation=0, best=[], mean=[], sigma=[], stage_elapsed=0.0, rescores=0
+        )
         return new
 
     progress_state: dict[str, Any] = {
@@ -315,6 +346,7 @@ def _run(
         # Polishes of solved stages (config.polish_failed), each with its knots; the one in flight.
         "polishes": [],
         "polishing": None,
+        "rescores": 0,  # the stage in flight's (module docstring)
     }
     start = jnp.asarray(start_knots.reshape(-1))
     carry = fresh_carry(0, start, None, -np.inf)
@@ -330,6 +362,7 @@ def _run(
         progress_state.setdefault("splits", 0)
         progress_state.setdefault("polishes", [])
         progress_state.setdefault("polishing", None)
+        progress_state.setdefault("rescores", 0)
     else:
         with search_lib.CompileTimer() as start_timer:  # the start's evaluations compile too (on MJX)
             start_knots, progress_state["retime"] = retimed(start_knots, envs[0], 0)
@@ -383,6 +416,7 @@ def _run(
                         m = search.evaluate(jnp.reshape(carry["best_x"], (1, *search.knot_shape)), env)
                         if bool(m.success[0]):
                             break
+                        carry = rescored(carry, float(m.utility[0]))
                     if checkpointer is not None and progress_state["generation"] < generations:
                         _save(checkpointer, carry, progress_state, timer, t0, stage_t0)
                     if host.interrupted and progress_state["generation"] < generations:
@@ -421,6 +455,7 @@ def _run(
                     end_speed=float(m.end_speed[0]),
                     body_contact_time=float(m.body_contact_time[0]),
                     restarts=int(carry["restarts"]),
+                    rescores=progress_state["rescores"],
                     refinement=refinement,
                     wall_time=time.perf_counter()
                     - stage_t0
@@ -515,6 +550,11 @@ def _prepare(
 # The curriculum and its baseline share one check (and so its compiled programs: on a GPU an MJX
 # compile costs 15 to 45 s). Every argument is hashable: the task by identity, the configs by value.
 _check_for = functools.lru_cache(maxsize=8)(check_lib.make_check)
+
+
+# A look's score this far below the recorded one replaces it (float32 rounding of one MJX rollout
+# against another is far smaller; the outliers it is for differ by tens to hundreds).
+_RESCORE_TOL = 1e-3
 
 
 def _config_dict(task: Task, config: CurriculumConfig, run: str, start_knots: Any) -> dict[str, Any]:

@@ -55,6 +55,7 @@ _STAGE = {
         "end_speed": {"type": ["number", "null"], "minimum": 0},
         "body_contact_time_s": {"type": ["number", "null"], "minimum": 0},
         "restarts": {"type": "integer", "minimum": 0},
+        "rescores": {"type": "integer", "minimum": 0},
         "refinement": {
             "type": ["object", "null"],
             "required": [

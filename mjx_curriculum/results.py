@@ -67,6 +67,9 @@ class StageResult:
     end_speed: float | None = None  # largest torso speed over the end window (Task.settle_time), m/s
     body_contact_time: float | None = None  # s that the torso body's geoms touched the box
     restarts: int = 0  # strategy restarts within the stage (CurriculumConfig.restart_patience)
+    # Looks (stop_when_solved) that scored the best so far lower than the search's batch had and
+    # kept the lower score (mjx_curriculum.curriculum); 0 on the native backend.
+    rescores: int = 0
     refinement: dict[str, Any] | None = None  # what gradient refinement did (CurriculumConfig.refine)
     check: dict[str, Any] | None = None  # replay and perturbed episodes (CurriculumConfig.check)
     retime: dict[str, Any] | None = None  # how the stage's start was retimed (CurriculumConfig.retime)

@@ -747,7 +747,7 @@ def test_the_polish_option_run_from_flat_ground_seed6_is_as_recorded(laikago):
 
 def test_the_h200_fast_preset_run_from_flat_ground_is_as_recorded(laikago):
     # docs/RESULTS.md, "the fast preset from flat ground on one H200": MJX at population 2048,
-    # seed 0, five device calls, stopped at the 0.20 m stage's start. The 0 and 0.05 m bests are
+    # seed 0, eight device calls, stopped in the 0.20 m stage. The 0 and 0.05 m bests are
     # calm enough that float64 C MuJoCo here scores them as the run's C replay on the H200's host
     # did; the 0.10 m best is not: knots 1e-6 rad apart both succeed and fail. The 0.15 m best, a
     # success on MJX, fails in C MuJoCo there and here alike, whatever the last bits of its knots.
@@ -768,9 +768,23 @@ def test_the_h200_fast_preset_run_from_flat_ground_is_as_recorded(laikago):
     # The 0.15 m stage was solved by the retime of its failed best, not by its search.
     assert stages[3]["final_retime"]["success"] and stages[3]["restarts"] == 1
     assert stages[3]["final_retime"]["utility_before"] < -200 < stages[3]["best_utility"]
-    assert run["stopped"]["stage"] == 4 and run["stopped"]["generation"] == 0
-    assert run["stopped"]["env"]["box_height"] == 0.2
-    assert run["env_steps"] >= (35 + 45 + 15 + 300) * 2048 * 2000
+    stopped = run["stopped"]
+    assert (stopped["stage"], stopped["generation"], stopped["restarts"]) == (4, 270, 3)
+    assert stopped["env"]["box_height"] == 0.2
+    assert run["env_steps"] >= (35 + 45 + 15 + 300 + 270) * 2048 * 2000
+    # The 0.20 m stage's best so far, J -16.6 in generation 15's batch on the H200, held for the
+    # 255 generations after it: no single evaluation there accepted it (each look failed), and
+    # here C MuJoCo flips it onto its back. An outlier of one batch.
+    curve = _result_knots(f"{name}_knots.npz", "curriculum_stopped_best_per_generation")
+    assert len(curve) == 270 and int(np.argmax(curve)) == 14
+    assert (
+        float(np.max(curve)) == pytest.approx(stopped["best_utility"], abs=1e-3)
+        and stopped["best_utility"] > -17
+    )
+    assert np.median(curve) < -30
+    outlier = _result_knots(f"{name}_knots.npz", "curriculum_stopped_best_knots")
+    m = fitness.metrics(outlier[None], 0.2)  # J -228.4 here
+    assert not bool(m.success[0]) and float(m.utility[0]) < -200 and float(m.min_uprightness[0]) < -0.9
     for s in stages:
         curve = _result_knots(f"{name}_knots.npz", f"curriculum_stage{s['index']}_best_per_generation")
         assert len(curve) == s["generations"]

@@ -1062,3 +1062,67 @@ def test_polish_failed_config_is_checked_and_round_trips():
     config = mc.CurriculumConfig(**TINY, polish_failed=mc.PolishConfig(limit=3, generations=5))
     back = mc.CurriculumConfig.from_dict(json.loads(json.dumps(config.to_dict())))
     assert back == config and back.polish_failed.generations == 5
+
+
+def _alone_scored_lower(by: float):
+    """A ``Search`` whose evaluation of one set of knots alone scores them ``by`` lower than the
+    search's batch does, but for the stage's start: a batch outlier that no look repeats (as a
+    chaotic jump's can be on MJX in float32)."""
+
+    class Outlier(search_lib.Search):
+        def __init__(self, *args, **kwargs):
+            super().__init__(*args, **kwargs)
+            starts, evaluate = {}, self.evaluate
+
+            def alone(knots, env):
+                m = evaluate(knots, env)
+                k = np.asarray(knots)
+                start = starts.setdefault(float(env.box_height), k[0].tobytes()) == k[0].tobytes()
+                if len(k) > 1 or start:
+                    return m
+                return m._replace(utility=np.asarray(m.utility) - np.float32(by))
+
+            self.evaluate = alone
+
+    return Outlier
+
+
+def test_a_best_that_a_look_scores_lower_keeps_the_lower_score(
+    tiny_task, monkeypatch, compiled_names, tmp_path
+):
+    # Each look (after generations 2 and 4) scores a best other than the stage's start 1000 lower
+    # alone than the batch did: the best takes that score, so the next generation's best member
+    # replaces it. Replayed from the per-generation bests, the stage ends holding what that rule
+    # predicts, and rescoring compiles nothing new.
+    config = mc.CurriculumConfig(
+        **dict(TINY, heights=(0.0, 0.05), generations=6, checkpoint_every=2, population=9),
+        stop_when_solved=True,
+        continue_on_failure=True,
+    )
+    fitness = mc.make_fitness(tiny_task, 20, "native")
+    plain = mc.run_curriculum(tiny_task, config)
+    assert compiled_names().count("jit(_advance)") == 1
+    assert [s.rescores for s in plain.stages] == [0, 0]  # the native backend repeats its scores
+    for p in plain.stages:  # without rescoring: the best of every generation and of the start
+        best_ever = max(float(np.max(p.best_per_generation)), p.initial_utility)
+        assert float(fitness(p.best_knots[None], p.env["box_height"])[0]) == pytest.approx(
+            best_ever, abs=1e-4
+        )
+    monkeypatch.setattr(search_lib, "Search", _alone_scored_lower(1000.0))
+    result = mc.run_curriculum(tiny_task, config)
+    assert [s.generations for s in result.stages] == [6, 6] and not result.solved
+    for s in result.stages:
+        recorded, is_start, lowered, rescores = s.initial_utility, True, False, 0
+        for g, best in enumerate(s.best_per_generation.tolist(), start=1):
+            if best > recorded:
+                recorded, is_start, lowered = best, False, False
+            if g in (2, 4) and not is_start and not lowered:
+                recorded, lowered, rescores = recorded - 1000.0, True, rescores + 1
+        assert s.rescores == rescores and rescores >= 1
+        batch = float(fitness(s.best_knots[None], s.env["box_height"])[0])
+        assert batch == pytest.approx(recorded + (1000.0 if lowered else 0.0), abs=1e-3)
+        assert s.best_utility == pytest.approx(batch - (0.0 if is_start else 1000.0), abs=1e-3)
+    assert compiled_names().count("jit(_advance)") == 2  # one a run: rescored carries reuse it
+    metrics = json.loads(report.write_metrics(tmp_path, tiny_task.name, "cpu", result, None).read_text())
+    jsonschema.validate(metrics, report.METRICS_SCHEMA)
+    assert [s["rescores"] for s in metrics["curriculum"]["stages"]] == [s.rescores for s in result.stages]
