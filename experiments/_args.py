@@ -180,6 +180,15 @@ def build_parser(task_name: str, description: str) -> argparse.ArgumentParser:
         "On in the fast preset; --no-stop-when-solved runs every stage its whole --generations",
     )
     p.add_argument(
+        "--replay-gate",
+        action=argparse.BooleanOptionalAction,
+        default=False,
+        help="count a stage (and the baseline) as solved only if its best also succeeds replayed in "
+        "C MuJoCo (float64): an MJX run moves on only from jumps that MuJoCo's viewer shows "
+        "succeeding. One C rollout per look whose best succeeds; no effect on the native backend. "
+        "Refusals are counted in metrics.json (replay_refusals). Off by default",
+    )
+    p.add_argument(
         "--restart-patience",
         type=int,
         help="restart the search at the stage's best member after this many generations without "

@@ -118,6 +118,7 @@ def resolve_config(args, task, mc):
         "stop_when_solved": args.stop_when_solved
         if args.stop_when_solved is not None
         else preset.get("stop_when_solved", False),
+        "replay_gate": args.replay_gate,
         "checkpoint_every": args.checkpoint_every
         if args.checkpoint_every is not None
         else preset.get("checkpoint_every"),
@@ -458,7 +459,9 @@ def main(task_name: str, description: str, argv=None) -> int:
     print(
         f"utility weights: position {fo.position_weight}, orientation {fo.orientation_weight}, "
         f"joints {fo.joint_weight}, final state +{fo.final_weight}, settle window +{fo.settle_weight}, tilt penalty {fo.tilt_penalty}, speed penalty {fo.speed_penalty}, contact penalty {fo.contact_penalty}; states sampled at {fo.sample}; sigma_max {config.sigma_max}; "
-        f"stop when solved {config.stop_when_solved}; restart after {config.restart_patience} "
+        f"stop when solved {config.stop_when_solved}"
+        + ("; success gated on the C replay" if config.replay_gate and config.backend == "mjx" else "")
+        + f"; restart after {config.restart_patience} "
         f"stalled generations (a rise of more than {config.restart_tol}) from the "
         f"{config.restart_from}; retime up to {config.retime} knot intervals"
         + (" (a failed best too)" if config.retime_failed and config.retime else "")

@@ -164,6 +164,16 @@ class CurriculumConfig:
         stage to polish); each polish's rollouts count in ``env_steps``.
       refine: a :class:`~mjx_curriculum.refine.RefineConfig` to refine each
         stage's best by gradient ascent after CMA-ES; default none (off).
+      replay_gate: a stage (and the baseline) counts as solved only if its best
+        also succeeds when its knots are replayed in C MuJoCo (float64, the
+        native backend) in the stage's environment: an MJX run then moves on
+        only from jumps that a viewer of the result in MuJoCo sees succeed, not
+        from a float32 rollout's luck. Each evaluation that decides success
+        (the looks, the stage's result, a failed best's retimings, a polish's
+        and a refinement's acceptance) is gated; the search's own ranking is
+        not. Costs one C rollout per look whose best succeeds on the run's
+        backend. A no-op on the native backend, whose scores are that replay.
+        Off by default; refusals are counted in each stage's ``replay_refusals``.
       check: a :class:`~mjx_curriculum.check.CheckConfig`: each stage's best
         (and the baseline's) is replayed in C MuJoCo and rolled out in
         perturbed episodes, and the outcome reported; default none (off). It
@@ -197,6 +207,7 @@ class CurriculumConfig:
     split_min_step: float = 0.0
     polish_failed: polish_lib.PolishConfig | None = None
     refine: refine_lib.RefineConfig | None = None
+    replay_gate: bool = False
     check: check_lib.CheckConfig | None = None
     fitness_options: fitness_lib.FitnessOptions = dataclasses.field(
         default_factory=fitness_lib.FitnessOptions
@@ -256,6 +267,8 @@ class CurriculumConfig:
             raise ValueError(f"restart_tol must be finite and >= 0, got {self.restart_tol}")
         if not isinstance(self.retime, int) or isinstance(self.retime, bool) or self.retime < 0:
             raise ValueError(f"retime must be an integer >= 0, got {self.retime!r}")
+        if not isinstance(self.replay_gate, bool):
+            raise ValueError(f"replay_gate must be a bool, got {self.replay_gate!r}")
         if not isinstance(self.retime_failed, bool):
             raise ValueError(f"retime_failed must be a bool, got {self.retime_failed!r}")
         if (

@@ -37,6 +37,12 @@ holding a best that no single evaluation accepts. The native backend repeats
 its scores exactly and never rescores; a robust objective (perturbed
 episodes) is not the look's nominal utility and is never rescored either.
 
+With ``replay_gate`` a success on MJX counts only if the same knots also
+succeed replayed in C MuJoCo (``Search.judge``): every evaluation that decides
+a stage (its looks, its result, a failed best's retimings, a refinement's
+acceptance) is gated, and each refusal is counted in the stage's
+``replay_refusals``. The search's ranking stays on the run's backend.
+
 Compilation: one jitted program advances the search by ``chunk`` generations
 (:mod:`mjx_curriculum.search`). The stage's environment and the number of active
 generations are traced arguments, so the driver below runs that single compiled
@@ -118,6 +124,7 @@ def _run(
             and not (k == "split_failed" and v == 0)
             and not (k == "split_min_step" and v == 0)
             and not (k == "polish_failed" and v is None)
+            and not (k == "replay_gate" and not v)
         }
         searched["fitness_options"] = {
             k: v
@@ -155,6 +162,14 @@ def _run(
 
     def utility_of(flat: jax.Array, env: EnvParams) -> float:
         return float(search.evaluate(jnp.reshape(flat, (1, *search.knot_shape)), env).utility[0])
+
+    def judged(knots: Any, env: EnvParams) -> Any:
+        """``search.judge``: metrics that decide success, its refusals counted in the stage's
+        ``replay_refusals`` (``config.replay_gate``)."""
+        before = search.replay_refusals
+        m = search.judge(jnp.asarray(knots, jnp.float32), env)
+        progress_state["replay_refusals"] += search.replay_refusals - before
+        return m
 
     def episodes_key(stage: int) -> jax.Array:
         # One draw of perturbed episodes per stage: the search's objective stays fixed within the
@@ -205,7 +220,7 @@ def _run(
         batch = np.concatenate([knots[None], shifted])
         # The stage's test is the nominal episode; the chosen member's metrics from this one call are
         # the stage's one evaluation. With perturbed episodes the ranking is the search's objective.
-        mb = search.evaluate(jnp.asarray(batch, jnp.float32), env)
+        mb = judged(batch, env)
         scores, success = np.asarray(mb.utility), np.asarray(mb.success)
         progress_state["nominal_rollouts"] += len(batch)
         if search.robust:
@@ -321,7 +336,14 @@ def _run(
         progress_state["initial_knots"] = warm_knots.reshape(-1).tolist()
         new = fresh_carry(next_stage, warm, carry["es"], objective_of(warm, next_env, next_stage))
         progress_state.update(
-            stage=next_stage, generation=0, best=[], mean=[], sigma=[], stage_elapsed=0.0, rescores=0
+            stage=next_stage,
+            generation=0,
+            best=[],
+            mean=[],
+            sigma=[],
+            stage_elapsed=0.0,
+            rescores=0,
+            replay_refusals=0,
         )
         return new
 
@@ -347,6 +369,7 @@ def _run(
         "polishes": [],
         "polishing": None,
         "rescores": 0,  # the stage in flight's (module docstring)
+        "replay_refusals": 0,  # the stage in flight's (config.replay_gate)
     }
     start = jnp.asarray(start_knots.reshape(-1))
     carry = fresh_carry(0, start, None, -np.inf)
@@ -363,6 +386,7 @@ def _run(
         progress_state.setdefault("polishes", [])
         progress_state.setdefault("polishing", None)
         progress_state.setdefault("rescores", 0)
+        progress_state.setdefault("replay_refusals", 0)
     else:
         with search_lib.CompileTimer() as start_timer:  # the start's evaluations compile too (on MJX)
             start_knots, progress_state["retime"] = retimed(start_knots, envs[0], 0)
@@ -395,7 +419,7 @@ def _run(
                 if config.stop_when_solved and progress_state["generation"] == 0:
                     # A warm start from an easier stage often solves this one already: a look before
                     # the first generation ends such a stage with none run.
-                    m = search.evaluate(jnp.reshape(carry["best_x"], (1, *search.knot_shape)), env)
+                    m = judged(jnp.reshape(carry["best_x"], (1, *search.knot_shape)), env)
                 while progress_state["generation"] < generations and (m is None or not bool(m.success[0])):
                     gen = progress_state["generation"]
                     active = min(chunk, generations - gen)
@@ -413,7 +437,7 @@ def _run(
                     progress_state["sigma"] += np.asarray(sigma)[:active].tolist()
                     progress_state["generation"] = gen + active
                     if config.stop_when_solved and progress_state["generation"] < generations:
-                        m = search.evaluate(jnp.reshape(carry["best_x"], (1, *search.knot_shape)), env)
+                        m = judged(jnp.reshape(carry["best_x"], (1, *search.knot_shape)), env)
                         if bool(m.success[0]):
                             break
                         carry = rescored(carry, float(m.utility[0]))
@@ -425,13 +449,15 @@ def _run(
                 if m is None or not bool(m.success[0]):
                     # One evaluation per stage result: repeated rollouts of a chaotic jump on a GPU
                     # can differ (docs/RESULTS.md), so a second look could contradict the first.
-                    m = search.evaluate(jnp.asarray(best_knots)[None], env)
+                    m = judged(best_knots[None], env)
                 final_retime = None
                 if config.retime_failed and config.retime > 0 and not bool(m.success[0]):
                     best_knots, m, final_retime = retimed_failure(best_knots, m, env, stage)
                 refinement = None
                 if search.refiner is not None:
+                    before = search.replay_refusals
                     best_knots, m, refinement = search_lib.refine_stage(search, best_knots, m, env)
+                    progress_state["replay_refusals"] += search.replay_refusals - before
                 result = StageResult(
                     index=stage,
                     env=_env_dict(env),
@@ -456,6 +482,7 @@ def _run(
                     body_contact_time=float(m.body_contact_time[0]),
                     restarts=int(carry["restarts"]),
                     rescores=progress_state["rescores"],
+                    replay_refusals=progress_state["replay_refusals"],
                     refinement=refinement,
                     wall_time=time.perf_counter()
                     - stage_t0

@@ -56,6 +56,7 @@ _STAGE = {
         "body_contact_time_s": {"type": ["number", "null"], "minimum": 0},
         "restarts": {"type": "integer", "minimum": 0},
         "rescores": {"type": "integer", "minimum": 0},
+        "replay_refusals": {"type": "integer", "minimum": 0},
         "refinement": {
             "type": ["object", "null"],
             "required": [

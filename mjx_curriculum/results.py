@@ -70,6 +70,8 @@ class StageResult:
     # Looks (stop_when_solved) that scored the best so far lower than the search's batch had and
     # kept the lower score (mjx_curriculum.curriculum); 0 on the native backend.
     rescores: int = 0
+    # Successes on the run's backend that the C replay refused (CurriculumConfig.replay_gate).
+    replay_refusals: int = 0
     refinement: dict[str, Any] | None = None  # what gradient refinement did (CurriculumConfig.refine)
     check: dict[str, Any] | None = None  # replay and perturbed episodes (CurriculumConfig.check)
     retime: dict[str, Any] | None = None  # how the stage's start was retimed (CurriculumConfig.retime)

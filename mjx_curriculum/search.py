@@ -56,6 +56,12 @@ class Search:
         self.evaluate = jax.jit(fitness.metrics)
         self.robust = not robust_lib.is_nominal(fitness.options)
         self.evaluate_episodes = jax.jit(fitness.episode_metrics)
+        # The C replay that gates success (config.replay_gate); the native backend is that replay.
+        self.replay = None
+        if config.replay_gate and fitness.backend != "native":
+            native = fitness_lib.make_fitness(task, config.num_points, "native", options=fitness.options)
+            self.replay = jax.jit(native.metrics)
+        self.replay_refusals = 0  # successes on the run's backend that the replay refused, in all
         self.refiner = None
         # Scored by this run's own fitness, so the guard compares like with like.
         if config.refine is not None:
@@ -64,6 +70,29 @@ class Search:
                     task, config.num_points, config.refine, config.fitness_options, scoring=fitness
                 )
             )
+
+    def judge(self, knots: jax.Array, env: EnvParams) -> fitness_lib.Metrics:
+        """``evaluate(knots, env)``, with ``success`` gated on the C replay (``config.replay_gate``).
+
+        Args:
+          knots: ``(B, N, action_dim)`` knots, rad.
+          env: the environment.
+
+        Returns:
+          The run's backend's metrics of each member; with a gate, a member
+          succeeds only if its replay in C MuJoCo succeeds too. The batch is
+          replayed only if some member succeeds on the run's backend (one shape,
+          one compile). Refusals are added to ``replay_refusals``.
+        """
+        m = self.evaluate(knots, env)
+        if self.replay is None:
+            return m
+        ok = np.asarray(m.success, bool)
+        if not ok.any():
+            return m
+        gated = ok & np.asarray(self.replay(knots, env).success, bool)
+        self.replay_refusals += int(ok.sum() - gated.sum())
+        return m._replace(success=gated)
 
     def _start(self, key: jax.Array, mean: jax.Array, covariance: tuple, has_previous: jax.Array) -> Any:
         """A fresh strategy state at ``mean``; with ``keep_covariance``, ``covariance`` = (C, B, D) carries over."""
@@ -233,7 +262,7 @@ def refine_stage(search: Search, knots: np.ndarray, m: Any, env: EnvParams):
     accepted = bool(trace.improved)
     if accepted:
         refined = np.asarray(trace.knots)
-        m_refined = search.evaluate(jnp.asarray(refined)[None], env)
+        m_refined = search.judge(jnp.asarray(refined)[None], env)
         # A success is never traded for a higher score.
         accepted = bool(m_refined.success[0]) or not bool(m.success[0])
         if accepted:

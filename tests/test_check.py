@@ -275,6 +275,9 @@ def test_the_knot_noise_bands_are_as_recorded(laikago):
     # benchmarks/results/knot_noise_laikago_fast_preset_runs_cpu.json (docs/RESULTS.md): seed 3's
     # 0.15 m jump keeps succeeding under knot noise, seed 5's 0.2375 m jump has no succeeding
     # neighbour even at 1 mrad. The draws do not depend on the scales asked for, so two suffice.
+    # A noisy jump that ends at the edge of the success radius can go either way on another CPU
+    # (the float rounding of the noise and of the physics differs between instruction sets), so
+    # the counts may move by a few of the 128 draws; the bands themselves may not.
     _, fitness = _fast_preset_fitness(laikago)
     record = _result_json("knot_noise_laikago_fast_preset_runs_cpu.json")
     assert record["knot_noise"] == {"sigmas": [0.1, 0.03, 0.01, 0.003, 0.001], "draws": 128, "seed": 0}
@@ -289,7 +292,8 @@ def test_the_knot_noise_bands_are_as_recorded(laikago):
         knots = _result_knots(f"{run}_knots.npz", f"curriculum_stage{stage}_best_knots")
         r = mc.knot_sweep(jax.random.PRNGKey(0), fitness, knots, height, [0.1, 0.001], draws=128)
         recorded = row["knot_noise"]["successes"]
-        assert r["successes"] == [recorded[0], recorded[4]], run
+        for got, want in zip(r["successes"], (recorded[0], recorded[4]), strict=True):
+            assert abs(got - want) <= 3, (run, r["successes"], recorded)
     assert rows[cases[0][:2]]["knot_noise"]["successes"][4] == 125
     assert rows[cases[1][:2]]["knot_noise"]["successes"] == [0, 0, 0, 0, 0]
 

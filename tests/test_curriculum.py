@@ -733,7 +733,7 @@ def test_fingerprint_leaves_out_options_at_their_old_defaults(tmp_path, tiny_tas
     config = mc.CurriculumConfig(**dict(TINY, heights=(0.0,), generations=1))
     mc.run_curriculum(tiny_task, config, checkpoint_dir=tmp_path / "a")
     assert not {"mjx_impl", "speed_penalty", "contact_penalty"} & set(seen[-1]["fitness_options"])
-    assert not {"retime", "split_failed", "split_min_step", "polish_failed"} & set(seen[-1])
+    assert not {"retime", "split_failed", "split_min_step", "polish_failed", "replay_gate"} & set(seen[-1])
     warp = dataclasses.replace(config, fitness_options=mc.FitnessOptions(mjx_impl="warp"))
     mc.run_curriculum(tiny_task, warp, checkpoint_dir=tmp_path / "b")
     assert seen[-1]["fitness_options"]["mjx_impl"] == "warp"
@@ -1126,3 +1126,72 @@ def test_a_best_that_a_look_scores_lower_keeps_the_lower_score(
     metrics = json.loads(report.write_metrics(tmp_path, tiny_task.name, "cpu", result, None).read_text())
     jsonschema.validate(metrics, report.METRICS_SCHEMA)
     assert [s["rescores"] for s in metrics["curriculum"]["stages"]] == [s.rescores for s in result.stages]
+
+
+def _replayed_as(agrees: bool):
+    """A native ``Search`` with a C replay gate (which the native backend, being that replay, never
+    builds): the real native metrics, or with ``agrees=False`` the same metrics with every member
+    failing, as a jump that succeeds only in float32 MJX does in C MuJoCo."""
+
+    class Replayed(search_lib.Search):
+        def __init__(self, *args, **kwargs):
+            super().__init__(*args, **kwargs)
+            assert self.replay is None  # the native backend: nothing to replay
+            real = self.evaluate
+            self.replay = (
+                real if agrees else (lambda k, e: real(k, e)._replace(success=np.zeros(len(k), bool)))
+            )
+
+    return Replayed
+
+
+def test_replay_gate_decides_success(tiny_task, monkeypatch, tmp_path):
+    # Every state passes the success test: ungated, every stage is solved at its first look. A
+    # replay that agrees changes nothing; one that refuses every jump fails every stage, which then
+    # runs all its generations and counts each refused success.
+    easy = _always_succeeds(tiny_task)
+    config = mc.CurriculumConfig(
+        **dict(TINY, heights=(0.0, 0.05), generations=4, checkpoint_every=2),
+        stop_when_solved=True,
+        continue_on_failure=True,
+        replay_gate=True,
+    )
+    plain = mc.run_curriculum(easy, dataclasses.replace(config, replay_gate=False))
+    assert plain.solved and [s.generations for s in plain.stages] == [0, 0]
+    agreeing, refusing = _replayed_as(True), _replayed_as(False)
+    monkeypatch.setattr(search_lib, "Search", agreeing)
+    agreed = mc.run_curriculum(easy, config)
+    assert [(s.success, s.generations, s.replay_refusals) for s in agreed.stages] == [(True, 0, 0)] * 2
+    np.testing.assert_array_equal(agreed.stages[-1].best_knots, plain.stages[-1].best_knots)
+    monkeypatch.setattr(search_lib, "Search", refusing)
+    refused = mc.run_curriculum(easy, config)
+    assert not any(s.success for s in refused.stages)
+    # Looks before generations 0 and 2 and the stage's end: three refusals a stage.
+    assert [(s.generations, s.replay_refusals) for s in refused.stages] == [(4, 3), (4, 3)]
+    baseline = mc.run_baseline(easy, dataclasses.replace(config, heights=(0.05,)))
+    assert not baseline.solved and baseline.stages[0].replay_refusals == 3
+    metrics = json.loads(report.write_metrics(tmp_path, easy.name, "cpu", refused, baseline).read_text())
+    jsonschema.validate(metrics, report.METRICS_SCHEMA)
+    assert [s["replay_refusals"] for s in metrics["curriculum"]["stages"]] == [3, 3]
+
+
+def test_replay_gate_on_mjx_replays_in_c(tiny_task):
+    # On MJX the gate is a native replay of the run's own utility and success test: a calm jump that
+    # both backends accept passes it, and a batch that MJX fails whole is not replayed.
+    config = mc.CurriculumConfig(**dict(TINY, backend="mjx"), replay_gate=True)
+    easy = _always_succeeds(tiny_task)
+    gated = search_lib.Search(easy, config, mc.make_fitness(easy, 20, "mjx"), "curriculum", 3)
+    assert gated.replay is not None
+    home = jnp.zeros((2, 20, easy.action_dim), jnp.float32)
+    env = mc.EnvParams(box_height=0.05)
+    m = gated.judge(home, env)
+    assert np.asarray(m.success).tolist() == [True, True] and gated.replay_refusals == 0
+    gated.replay = lambda k, e: pytest.fail("a failure on MJX was replayed")
+    assert not np.asarray(gated.judge(jnp.full_like(home, jnp.nan), env).success).any()  # no valid knots
+    native = dataclasses.replace(config, backend="native")
+    assert (
+        search_lib.Search(easy, native, mc.make_fitness(easy, 20, "native"), "curriculum", 3).replay is None
+    )
+    with pytest.raises(ValueError, match="replay_gate must be a bool"):
+        mc.CurriculumConfig(replay_gate=1)
+    assert mc.CurriculumConfig.from_dict(json.loads(json.dumps(config.to_dict()))) == config

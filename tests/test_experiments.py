@@ -282,6 +282,8 @@ def test_fast_preset_laikago_stage_starts_restarts_and_contact_limit():
         parse([*quick, "--no-continue-on-failure"]), laikago, mc
     ).continue_on_failure
     assert _cli.resolve_config(parse([*quick, "--stop-when-solved"]), laikago, mc).stop_when_solved
+    assert not config.replay_gate
+    assert _cli.resolve_config(parse([*quick, "--replay-gate"]), laikago, mc).replay_gate
     assert _cli.resolve_config(parse(["--retime-failed", "--retime", "2"]), cheetah, mc).retime_failed
     assert (plain.fitness_options.speed_penalty, plain.fitness_options.contact_penalty) == (0.0, 0.0)
     assert plain.split_failed == 0
