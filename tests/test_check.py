@@ -773,6 +773,42 @@ def test_the_polish_option_run_from_flat_ground_seed6_is_as_recorded(laikago):
     )
 
 
+def test_the_seed7_run_from_flat_ground_is_as_recorded(laikago):
+    # docs/RESULTS.md, "the fast preset from flat ground, seed 7": 0 to 0.10 m solved; 0.15 m
+    # failed, then solved after its split step of 0.125 m; 0.20 m failed, and so did its split step
+    # of 0.175 m twice, around a 0.1625 m step that the retimed 0.15 m jump solved with no
+    # generation; a smaller step would be under the preset's minimum, so the run ended there.
+    _, fitness = _fast_preset_fitness(laikago)
+    name = "laikago_cpu_native_fast_preset_from_flat_seed7"
+    record, heights = _from_flat_run(name, 7)
+    np.testing.assert_allclose(heights, [0.0, 0.05, 0.1, 0.15, 0.125, 0.15, 0.2, 0.175, 0.1625, 0.175])
+    stages = record["stages"]
+    assert [s["planned"] for s in stages] == [0, 1, 2, 3, None, 3, 4, None, None, None]
+    assert [s["index"] for s in stages if not s["success"]] == [3, 6, 7, 9]
+    assert record["stopped"] is None and not record["solved"] and record["failed_stage"] == 6
+    assert stages[8]["generations"] == 0 and stages[8]["success"]
+    failed = _assert_stages_as_recorded(fitness, name, stages)
+    # Each of the three failures at 0.175 and 0.20 m ended on the box, short of the goal beyond it.
+    for i in (6, 7, 9):
+        assert float(failed[i].goal_distance[0]) > 0.4
+        assert laikago.box_near_x < float(failed[i].final_position[0, 0]) < laikago.box_far_x + 0.1
+    assert all(s["check"]["replay"]["success"] for s in stages if s["success"])
+    # The 0.1625 m step started at the solved 0.15 m jump, retimed, and that start solved it.
+    np.testing.assert_array_equal(
+        _result_knots(f"{name}_knots.npz", "curriculum_stage8_best_knots"),
+        _result_knots(f"{name}_knots.npz", "curriculum_stage8_initial_knots"),
+    )
+    shift = stages[8]["retime"]["shift"]
+    assert (shift["direction"], shift["index"], shift["length"]) == ("delay", 16, 3)
+    stack, shifts = mc.retime.candidates(
+        _result_knots(f"{name}_knots.npz", "curriculum_stage5_best_knots"), 5
+    )
+    np.testing.assert_array_equal(
+        _result_knots(f"{name}_knots.npz", "curriculum_stage8_initial_knots"),
+        stack[shifts.index(mc.retime.Shift("delay", 16, 3))],
+    )
+
+
 def test_the_h200_fast_preset_run_from_flat_ground_is_as_recorded(laikago):
     # docs/RESULTS.md, "the fast preset from flat ground on one H200": MJX at population 2048,
     # seed 0, eight device calls, stopped in the 0.20 m stage. The 0 and 0.05 m bests are
