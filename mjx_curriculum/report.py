@@ -374,6 +374,7 @@ def plot_curves(
 
     fig, ax = plt.subplots(figsize=(8, 4.5))
     at_start = False  # a stage solved by its start (no generation) was drawn
+    title_pad = 6.0  # points between the axes and the title
     if curriculum is not None:
         start = 0
         refined = False
@@ -394,7 +395,10 @@ def plot_curves(
                 refined = True
             ax.axvline(start + 0.5, color="0.8", lw=0.8, zorder=0)
             start += len(s.best_per_generation)
-        for x, text in _stage_labels(_drawn_stages(curriculum), total):
+        labels = _stage_labels(_drawn_stages(curriculum), total)
+        # The title sits above the tallest rotated label: about 4.2 points a character at size 7.
+        title_pad += 4.0 + 4.2 * max((len(text) for _, text in labels), default=0)
+        for x, text in labels:
             ax.text(
                 x + 1,
                 1.01,
@@ -455,7 +459,7 @@ def plot_curves(
     xlabel = "generation" + ("; above: each stage's box height, m" if curriculum is not None else "")
     ax.set_xlabel(xlabel + (" (gaps: every member of that generation diverged)" if gaps else ""))
     ax.set_ylabel("best utility J (the search's objective)")
-    ax.set_title(title, fontsize=10, pad=26 if curriculum is not None else 6)
+    ax.set_title(title, fontsize=10, pad=title_pad)
     ax.grid(alpha=0.3)
     ax.legend(fontsize=8, loc="lower right")
     fig.tight_layout()
