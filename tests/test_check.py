@@ -1159,3 +1159,46 @@ def test_the_cheetah_curriculum_at_population_4096_on_a_gpu_is_as_recorded(cheet
     assert not bool(m.success[0])
     assert float(m.goal_distance[0]) > 1.0 and float(m.body_contact_time[0]) > 0.5
     assert float(m.utility[0]) == pytest.approx(replay["utility"], rel=0.02)
+
+
+def test_the_cheetah_runs_with_and_without_the_replay_gate_are_as_recorded(cheetah):
+    # docs/RESULTS.md, "Half-cheetah on MJX with and without the replay gate": the fast preset's
+    # options on MJX in float32 on the CPU, population 64, seed 0. Without the gate 4 of its 13 stage
+    # bests fail in float64 C MuJoCo (the 0.55 m stage solved by the failing 0.50 m jump itself);
+    # with it the C replay refused 2 successes and every stage ended on a jump that C MuJoCo passes.
+    runs = {}
+    for gate in ("gate", "nogate"):
+        name = f"cheetah_cpu_mjx_64_fast_options_seed0_{gate}"
+        record = _result_json(f"{name}_metrics.json")
+        jsonschema.validate(record, report.METRICS_SCHEMA)
+        config = mc.CurriculumConfig.from_dict(_result_json(f"{name}_config.json")["config"])
+        assert (config.backend, config.population, config.seed, config.replay_gate) == (
+            "mjx",
+            64,
+            0,
+            gate == "gate",
+        )
+        run = record["curriculum"]
+        assert run["solved"] and len(run["stages"]) == 13 and all(s["success"] for s in run["stages"])
+        runs[gate] = (name, config, run["stages"])
+    (gated_name, config, gated), (plain_name, _, plain) = runs["gate"], runs["nogate"]
+    assert [s["replay_refusals"] for s in gated] == [0, 0, 1, 0, 0, 0, 0, 0, 0, 1, 0, 0, 0]
+    assert all(s["replay_refusals"] == 0 for s in plain)
+    assert all(s["check"]["replay"]["success"] for s in gated)
+    assert [s["index"] for s in plain if not s["check"]["replay"]["success"]] == [2, 6, 10, 11]
+    assert plain[11]["generations"] == 0  # moved on from the 0.50 m jump that C MuJoCo fails
+    # One seed: the two runs are one run until the gate's first refusal, in the 0.10 m stage.
+    for i in (0, 1):
+        np.testing.assert_array_equal(
+            _result_knots(f"{gated_name}_knots.npz", f"curriculum_stage{i}_best_knots"),
+            _result_knots(f"{plain_name}_knots.npz", f"curriculum_stage{i}_best_knots"),
+        )
+    assert plain[2]["generations"] < gated[2]["generations"]
+    # The C replays, here: as the runs' checks recorded them (chaos across CPUs: FLIPS_ALLOWED).
+    native = mc.make_fitness(cheetah, config.num_points, "native", options=config.fitness_options)
+    for name, stages in ((gated_name, gated), (plain_name, plain)):
+        got = []
+        for s in stages:
+            knots = _result_knots(f"{name}_knots.npz", f"curriculum_stage{s['index']}_best_knots")
+            got.append(bool(native.metrics(knots[None], s["env"]["box_height"]).success[0]))
+        _assert_outcomes_as_recorded(got, [s["check"]["replay"]["success"] for s in stages], name)
