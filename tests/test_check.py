@@ -1202,3 +1202,52 @@ def test_the_cheetah_runs_with_and_without_the_replay_gate_are_as_recorded(cheet
             knots = _result_knots(f"{name}_knots.npz", f"curriculum_stage{s['index']}_best_knots")
             got.append(bool(native.metrics(knots[None], s["env"]["box_height"]).success[0]))
         _assert_outcomes_as_recorded(got, [s["check"]["replay"]["success"] for s in stages], name)
+
+
+@pytest.mark.parametrize("seed", [1, 2])
+def test_the_cheetah_paper_regime_seeds_are_as_recorded(cheetah, seed):
+    # The cheetah in the paper's regime, seeds 1 and 2 (docs/RESULTS.md, "Half-cheetah, settled
+    # test, paper regime"): population 18, 13 stages of 1000 generations, seed 0's command. Each
+    # curriculum solved the 0.60 m box (seed 2's first four stages ended at the goal too fast, and
+    # it went on); each baseline, 13,000 generations on the 0.60 m box, leans on the box, 2 m short.
+    name = f"cheetah_cpu_native_paper_regime_seed{seed}"
+    configs = {p: _result_json(f"{name}_{p}_config.json") for p in ("curriculum", "baseline")}
+    assert configs["curriculum"]["config"] == configs["baseline"]["config"]
+    assert configs["curriculum"]["skip_baseline"] and configs["baseline"]["skip_curriculum"]
+    other = _result_json(f"cheetah_cpu_native_paper_regime_seed{3 - seed}_curriculum_config.json")
+    assert {**other["config"], "seed": seed} == configs["curriculum"]["config"]  # one configuration
+    config = mc.CurriculumConfig.from_dict(configs["curriculum"]["config"])
+    assert (config.seed, config.generations, config.sigma, config.backend) == (seed, 1000, 0.1, "native")
+    assert config.continue_on_failure and not config.stop_when_solved
+    assert config.fitness_options.settle_weight == 20.0
+    fitness = mc.make_fitness(cheetah, config.num_points, "native", options=config.fitness_options)
+
+    record = _result_json(f"{name}_curriculum_metrics.json")
+    jsonschema.validate(record, report.METRICS_SCHEMA)
+    cur = record["curriculum"]
+    assert (cur["population"], cur["planned_stages"], cur["solved"]) == (18, 13, True)
+    stages = cur["stages"]
+    assert [s["env"]["box_height"] for s in stages] == pytest.approx([0.05 * i for i in range(13)])
+    assert all(s["generations"] == 1000 for s in stages)
+    assert cur["env_steps"] == 13 * 1000 * 18 * 600
+    recorded = [True] * 13 if seed == 1 else [False] * 4 + [True] * 9
+    assert [s["success"] for s in stages] == recorded
+    # Every success is one that float64 C MuJoCo replays; seed 2's failures end at the goal, moving.
+    assert all(s["check"]["replay"]["success"] == s["success"] for s in stages)
+    for s in stages[: recorded.index(True)]:
+        assert s["goal_distance"] < 0.05 and s["end_speed"] > 0.5
+    _assert_stages_as_recorded(fitness, f"{name}_curriculum", stages)
+
+    record = _result_json(f"{name}_baseline_metrics.json")
+    jsonschema.validate(record, report.METRICS_SCHEMA)
+    base = record["baseline"]
+    assert record["curriculum"] is None and (base["population"], base["solved"]) == (18, False)
+    (stage,) = base["stages"]
+    assert stage["env"]["box_height"] == pytest.approx(0.6) and stage["generations"] == 13000
+    assert base["env_steps"] == 13000 * 18 * 600 and not stage["check"]["replay"]["success"]
+    curve = _result_knots(f"{name}_baseline_knots.npz", "baseline_stage0_best_per_generation")
+    assert len(curve) == 13000 and float(curve.max()) == pytest.approx(stage["best_utility"], abs=1e-4)
+    m = fitness.metrics(_result_knots(f"{name}_baseline_knots.npz", "baseline_stage0_best_knots")[None], 0.6)
+    assert float(m.utility[0]) == pytest.approx(stage["best_utility"], rel=0.01)
+    assert not bool(m.success[0]) and float(m.goal_distance[0]) > 1.9
+    assert float(m.final_position[0, 0]) < cheetah.box_near_x and float(m.body_contact_time[0]) > 0.1
