@@ -1251,3 +1251,57 @@ def test_the_cheetah_paper_regime_seeds_are_as_recorded(cheetah, seed):
     assert float(m.utility[0]) == pytest.approx(stage["best_utility"], rel=0.01)
     assert not bool(m.success[0]) and float(m.goal_distance[0]) > 1.9
     assert float(m.final_position[0, 0]) < cheetah.box_near_x and float(m.body_contact_time[0]) > 0.1
+
+
+# Direct CMA-ES on lower boxes, the cheetah at population 128 (docs/RESULTS.md, "Half-cheetah:
+# where direct search breaks"): box height m -> solved, for seeds 0, 1 and 2.
+DIRECT_128 = {
+    0.05: (True, True, True),
+    0.10: (False, False, True),
+    0.20: (False, False, False),
+    0.40: (False, False, False),
+}
+
+
+def test_the_cheetahs_direct_search_on_lower_boxes_is_as_recorded(cheetah):
+    # Each box's direct search had the budget that the curriculum's stages up to it get (150
+    # generations a stage) and stopped once solved; one configuration for all, the fast preset's
+    # options at population 128. Each best, scored again here, has its recorded outcome; the curriculum
+    # at this population (three seeds) reached the 0.20 m box well within that box's direct budget.
+    got, recorded, first = [], [], None
+    for height, outcomes in DIRECT_128.items():
+        stages = round(height / 0.05) + 1
+        for seed, solved in enumerate(outcomes):
+            name = f"cheetah_cpu_native_direct128_{height:.2f}m_seed{seed}"
+            record = _result_json(f"{name}_metrics.json")
+            jsonschema.validate(record, report.METRICS_SCHEMA)
+            saved = _result_json(f"{name}_config.json")
+            assert saved["skip_curriculum"] and record["curriculum"] is None
+            config = saved["config"]
+            assert config["heights"] == pytest.approx([0.05 * i for i in range(stages)])
+            assert (config["population"], config["generations"], config["seed"]) == (128, 150, seed)
+            assert config["stop_when_solved"] and config["backend"] == "native"
+            rest = {k: v for k, v in config.items() if k not in ("heights", "seed")}
+            first = first or rest
+            assert rest == first  # one configuration
+            base = record["baseline"]
+            (stage,) = base["stages"]
+            assert stage["env"]["box_height"] == pytest.approx(height)
+            assert base["solved"] == stage["success"] == solved
+            budget = 150 * stages
+            assert stage["generations"] < budget if solved else stage["generations"] == budget
+            assert base["env_steps"] == stage["generations"] * 128 * 600
+            options = mc.CurriculumConfig.from_dict(config).fitness_options
+            fitness = mc.make_fitness(cheetah, 20, "native", options=options)
+            knots = _result_knots(f"{name}_knots.npz", "baseline_stage0_best_knots")
+            m = fitness.metrics(knots[None], height)
+            got.append(bool(m.success[0]))
+            recorded.append(solved)
+            if solved and got[-1]:
+                assert float(m.utility[0]) == pytest.approx(stage["best_utility"], rel=0.01)
+            if not solved and height <= 0.2 and stage["goal_distance"] < 0.1:
+                assert stage["end_speed"] > 2.5  # at the goal at t = T, still lunging
+    _assert_outcomes_as_recorded(got, recorded, "direct search at population 128")
+    curricula = _result_json("time_to_solve_cheetah_cpu_native_fast_128x150_3seeds.json")["rows"]
+    to_020 = [sum(r["generations_run"][:5]) for r in curricula if r["run"] == "curriculum"]
+    assert len(to_020) == 3 and max(to_020) <= 300 < 150 * 5
