@@ -1268,7 +1268,7 @@ def test_the_cheetahs_direct_search_on_lower_boxes_is_as_recorded(cheetah):
     # generations a stage) and stopped once solved; one configuration for all, the fast preset's
     # options at population 128. Each best, scored again here, has its recorded outcome; the curriculum
     # at this population (three seeds) reached the 0.20 m box well within that box's direct budget.
-    got, recorded, first = [], [], None
+    got, recorded, first, fitness = [], [], None, None
     for height, outcomes in DIRECT_128.items():
         stages = round(height / 0.05) + 1
         for seed, solved in enumerate(outcomes):
@@ -1291,8 +1291,9 @@ def test_the_cheetahs_direct_search_on_lower_boxes_is_as_recorded(cheetah):
             budget = 150 * stages
             assert stage["generations"] < budget if solved else stage["generations"] == budget
             assert base["env_steps"] == stage["generations"] * 128 * 600
-            options = mc.CurriculumConfig.from_dict(config).fitness_options
-            fitness = mc.make_fitness(cheetah, 20, "native", options=options)
+            if fitness is None:  # one configuration: one fitness scores every run
+                options = mc.CurriculumConfig.from_dict(config).fitness_options
+                fitness = mc.make_fitness(cheetah, 20, "native", options=options)
             knots = _result_knots(f"{name}_knots.npz", "baseline_stage0_best_knots")
             m = fitness.metrics(knots[None], height)
             got.append(bool(m.success[0]))
