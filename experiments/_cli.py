@@ -143,6 +143,7 @@ def resolve_config(args, task, mc):
         "split_min_step": args.split_min_step
         if args.split_min_step is not None
         else task_opts.get("split_min_step", 0.0),
+        "backtrack": args.backtrack if args.backtrack is not None else task_opts.get("backtrack", 0),
         "fitness_options": _fitness_options(args, mc, preset.get("fitness", {}).get(task.name, {})),
     }
     if fields["fitness_options"].mjx_impl == "warp" and resolved_backend == "mjx":
@@ -422,6 +423,17 @@ def main(task_name: str, description: str, argv=None) -> int:
         if saved.get("max_body_contact") is not None:
             task = dataclasses.replace(task, max_body_contact=saved["max_body_contact"])
         config = mc.CurriculumConfig.from_dict(saved["config"])
+        if args.backtrack is not None and args.backtrack != config.backtrack:
+            # The one setting a resume may change: it acts only where the run would end.
+            try:
+                config = dataclasses.replace(config, backtrack=args.backtrack)
+            except ValueError as e:
+                _fail(str(e))
+            print(
+                f"backtracks: {saved['config'].get('backtrack', 0)} -> {config.backtrack} (saved to config.json)"
+            )
+            saved["config"] = config.to_dict()
+            (out / "config.json").write_text(json.dumps(saved, indent=2))
         args.skip_curriculum, args.skip_baseline = saved["skip_curriculum"], saved["skip_baseline"]
         args.no_video = args.no_video or saved.get("no_video", False)
         initial = saved.get("initial_knots")
@@ -469,6 +481,11 @@ def main(task_name: str, description: str, argv=None) -> int:
         + (
             f", into steps of at least {config.split_min_step}"
             if config.split_failed and config.split_min_step
+            else ""
+        )
+        + (
+            f"; back up up to {config.backtrack} times after an unrecovered failure"
+            if config.backtrack
             else ""
         )
     )

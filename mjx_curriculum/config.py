@@ -88,7 +88,7 @@ class CurriculumConfig:
       axes: further interpolated fields (friction, force limits), each an
         :class:`EnvAxis`; box height is interpolated through ``heights``.
       generations: K, generations per stage (the baseline gets M x K, or more with
-        ``split_failed`` and ``polish_failed``: :meth:`baseline_generations`).
+        ``split_failed``, ``backtrack`` and ``polish_failed``: :meth:`baseline_generations`).
       population: members per generation; default CMA-ES's for the dimension.
       sigma: initial step size at every stage start, knot units (rad for the Laikago).
       sigma_max: upper bound on the step size during the search (the strategy's
@@ -153,6 +153,21 @@ class CurriculumConfig:
         from the last solved one in some field (half the gap). 0 (default)
         splits down to a millimetre; a floor keeps a run from spending its
         splits on steps too small to change the start.
+      backtrack: how many times in all the run may back up (0, the default, is
+        off): when a stage fails and neither a polish nor a split recovers it
+        (``polish_failed``, ``split_failed``), the run would end; instead it
+        goes back to the last stage whose jump a search found (past stages
+        solved by their start alone, which carried the jump before them on),
+        solves that box again from that stage's own start by a fresh search
+        whose best must be one of its sampled members (not its start: so not
+        the jump that led to the failure), solves the boxes solved since again
+        from the new jump, and tries the failed box again. A redo that fails is
+        redone (one more backtrack). Each stage a backtrack inserts gets K
+        generations; a backtrack inserts at most ``M + split_failed + 1``
+        stages (the redo, one per box solved by then, the retry), so the
+        baseline's budget grows by that many stages' K for each. It changes
+        nothing before the point where the run would have ended, so a finished
+        run may be resumed with more (the checkpoint ignores it).
       polish_failed: a :class:`~mjx_curriculum.polish.PolishConfig`: when a
         stage fails after a solved one, the solved stage's best is first
         polished at its own environment (a short search for a jump that also
@@ -205,6 +220,7 @@ class CurriculumConfig:
     retime_failed: bool = False
     split_failed: int = 0
     split_min_step: float = 0.0
+    backtrack: int = 0
     polish_failed: polish_lib.PolishConfig | None = None
     refine: refine_lib.RefineConfig | None = None
     replay_gate: bool = False
@@ -288,6 +304,8 @@ class CurriculumConfig:
                 f"retime must be at most num_points - 2 = {self.num_points - 2} (the first and last "
                 f"knots are kept), got {self.retime}"
             )
+        if not isinstance(self.backtrack, int) or isinstance(self.backtrack, bool) or self.backtrack < 0:
+            raise ValueError(f"backtrack must be an integer >= 0, got {self.backtrack!r}")
         if self.polish_failed is not None:
             if not isinstance(self.polish_failed, polish_lib.PolishConfig):
                 raise ValueError(f"polish_failed must be a PolishConfig or None, got {self.polish_failed!r}")
@@ -341,11 +359,12 @@ class CurriculumConfig:
     def baseline_generations(self, task: Task) -> int:
         """The direct baseline's budget: never less than the curriculum may spend.
 
-        ``(M + split_failed) x K`` generations; with ``polish_failed``, ``limit`` more retries of K
-        generations and, for each polish, as many generations as its rollouts would buy at the
-        run's population.
+        ``(M + S + B (M + S + 1)) x K`` generations for ``split_failed`` S and ``backtrack`` B;
+        with ``polish_failed``, ``limit`` more retries of K generations and, for each polish, as
+        many generations as its rollouts would buy at the run's population.
         """
-        stages = len(self.stage_envs(task)) + self.split_failed
+        planned = len(self.stage_envs(task)) + self.split_failed
+        stages = planned + self.backtrack * (planned + 1)
         if self.polish_failed is None:
             return self.generations * stages
         p = self.polish_failed

@@ -125,6 +125,8 @@ def _run(
             and not (k == "split_min_step" and v == 0)
             and not (k == "polish_failed" and v is None)
             and not (k == "replay_gate" and not v)
+            # Acts only where the run would end: a finished run may be resumed with more.
+            and k != "backtrack"
         }
         searched["fitness_options"] = {
             k: v
@@ -326,15 +328,22 @@ def _run(
 
     def begin(next_stage: int, knots: np.ndarray) -> dict:
         """The carry of the schedule's stage ``next_stage``, started from ``knots``; the progress
-        record moved on to it."""
-        next_env = EnvParams(**progress_state["schedule"][next_stage]["env"])
+        record moved on to it. A redo (``config.backtrack``) starts from ``knots``, the redone
+        stage's own start, as they are, and its best so far is none: its result is a sampled member."""
+        entry = progress_state["schedule"][next_stage]
+        next_env = EnvParams(**entry["env"])
         task.check_env(next_env)
-        warm_knots, progress_state["retime"] = retimed(knots, next_env, next_stage)
+        redo = entry.get("redo_of") is not None
+        if redo:
+            warm_knots, progress_state["retime"] = np.asarray(knots, np.float32), None
+        else:
+            warm_knots, progress_state["retime"] = retimed(knots, next_env, next_stage)
         warm = jnp.asarray(warm_knots.reshape(-1))
         # Utility of the warm start in the new environment: the paper's "drop".
         progress_state["initial_utility"] = utility_of(warm, next_env)
         progress_state["initial_knots"] = warm_knots.reshape(-1).tolist()
-        new = fresh_carry(next_stage, warm, carry["es"], objective_of(warm, next_env, next_stage))
+        start_score = -np.inf if redo else objective_of(warm, next_env, next_stage)
+        new = fresh_carry(next_stage, warm, carry["es"], start_score)
         progress_state.update(
             stage=next_stage,
             generation=0,
@@ -368,6 +377,7 @@ def _run(
         # Polishes of solved stages (config.polish_failed), each with its knots; the one in flight.
         "polishes": [],
         "polishing": None,
+        "backtracks": 0,  # spent (config.backtrack)
         "rescores": 0,  # the stage in flight's (module docstring)
         "replay_refusals": 0,  # the stage in flight's (config.replay_gate)
     }
@@ -385,6 +395,7 @@ def _run(
         progress_state.setdefault("splits", 0)
         progress_state.setdefault("polishes", [])
         progress_state.setdefault("polishing", None)
+        progress_state.setdefault("backtracks", 0)
         progress_state.setdefault("rescores", 0)
         progress_state.setdefault("replay_refusals", 0)
     else:
@@ -396,6 +407,13 @@ def _run(
             carry = fresh_carry(0, start, None, objective_of(start, envs[0], 0))
         progress_state["compile_time"] += start_timer.seconds
     stage_results = [StageResult.from_json(s) for s in progress_state["stages"]]
+    if progress_state["done"] and stop_on_failure and stage_results and not stage_results[-1].success:
+        # A run that ended on a failure, resumed with backtracks to spend (config.backtrack): it goes on.
+        failed = progress_state["stage"]
+        redo = _backtrack(config, stage_results, progress_state["schedule"], failed, progress_state)
+        if redo is not None:
+            progress_state["done"] = False
+            carry = begin(failed + 1, redo)
 
     host = search_lib.host
     host.progress = progress
@@ -416,7 +434,8 @@ def _run(
                 # A resumed stage keeps the time it ran before the interruption (to its last save).
                 stage_t0 = time.perf_counter() - progress_state.get("stage_elapsed", 0.0)
                 m = None  # the evaluation of the best knots that decides the stage, once made
-                if config.stop_when_solved and progress_state["generation"] == 0:
+                redo_of = schedule[stage].get("redo_of")
+                if config.stop_when_solved and progress_state["generation"] == 0 and redo_of is None:
                     # A warm start from an easier stage often solves this one already: a look before
                     # the first generation ends such a stage with none run.
                     m = judged(jnp.reshape(carry["best_x"], (1, *search.knot_shape)), env)
@@ -492,6 +511,7 @@ def _run(
                     check=None if checker is None else checker(best_knots, env, stage),
                     retime=progress_state["retime"],
                     planned=schedule[stage]["planned"],
+                    redo_of=redo_of,
                     **search_lib.episode_summary(search, best_knots, env, config.seed, stage),
                 )
                 stage_results.append(result)
@@ -516,9 +536,15 @@ def _run(
                     schedule[stage + 1 : stage + 1] = [{"env": midpoint, "planned": None}, retry]
                     progress_state["splits"] += 1
                     best_knots = start_of(last_solved)
+                redo = None
+                if split is None and to_polish is None and stop_on_failure and not result.success:
+                    redo = _backtrack(config, stage_results, schedule, stage, progress_state)
+                if redo is not None:
+                    best_knots = redo
                 if (
                     split is None
                     and to_polish is None
+                    and redo is None
                     and (stage == len(schedule) - 1 or (stop_on_failure and not result.success))
                 ):
                     progress_state["done"] = True
@@ -614,6 +640,43 @@ def _split(
     if all(0.5 * abs(b[k] - a[k]) < min_step - 1e-9 for k in b):  # 1e-9: 0.3 - 0.275 is not 0.025
         return None
     return solved, midpoint
+
+
+def _backtrack(
+    config: CurriculumConfig, stages: list[StageResult], schedule: list[dict], failed: int, progress: dict
+) -> np.ndarray | None:
+    """After the failed stage ``failed`` that nothing else recovers: a backtrack
+    (``config.backtrack``) inserted into ``schedule`` and counted, and the knots the redo starts
+    from; None when the run's backtracks are spent or no stage was solved.
+
+    The redone stage is the last one whose jump a search found: a stage solved by its start alone
+    (no generation) moved on the jump before it, so the backtrack goes behind it. Its box is redone
+    from that stage's start, the boxes solved since are solved again from the new jump, then the
+    failed box is retried. A redo that fails is redone once more (what follows it is already next
+    in the schedule).
+    """
+    if progress["backtracks"] >= config.backtrack:
+        return None
+    entry = schedule[failed]
+    if entry.get("redo_of") is not None:
+        inserted = [dict(entry)]
+    else:
+        solved = [s for s in stages if s.success]
+        if not solved:
+            return None
+        searched = [s for s in solved if s.generations > 0 or s.redo_of is not None]
+        redone = searched[-1] if searched else solved[-1]
+        # A redo of a redo starts where the first one did: the original stage's start.
+        origin = redone.redo_of if redone.redo_of is not None else redone.index
+        inserted = [{"env": dict(redone.env), "planned": redone.planned, "redo_of": origin}]
+        for s in solved:
+            if s.index > redone.index and s.env not in [e["env"] for e in inserted] and s.env != entry["env"]:
+                inserted.append({"env": dict(s.env), "planned": s.planned})
+        inserted.append(dict(entry))
+    schedule[failed + 1 : failed + 1] = inserted
+    progress["backtracks"] += 1
+    origin = next(s for s in stages if s.index == inserted[0]["redo_of"])
+    return np.asarray(origin.initial_knots, np.float32)
 
 
 def _polish_target(config: CurriculumConfig, stages: list[StageResult], progress: dict) -> StageResult | None:

@@ -110,6 +110,7 @@ def polish_run_config(config: Any, polish: PolishConfig) -> Any:
         checkpoint_every=config.checkpoint_every or 10,
         split_failed=0,
         split_min_step=0.0,
+        backtrack=0,
         polish_failed=None,
         refine=None,
         check=None,

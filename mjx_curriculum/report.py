@@ -38,6 +38,7 @@ _STAGE = {
     "properties": {
         "index": {"type": "integer", "minimum": 0},
         "planned": {"type": ["integer", "null"], "minimum": 0},
+        "redo_of": {"type": ["integer", "null"], "minimum": 0},
         "env": {"type": "object", "required": ["box_height", "friction_scale", "force_scale"]},
         "generations": {"type": "integer", "minimum": 0},
         "best_utility": {"type": "number"},
@@ -242,6 +243,7 @@ _RUN = {
                         "stage": {"type": "integer", "minimum": 0},
                         "env": {"type": "object"},
                         "planned": {"type": ["integer", "null"]},
+                        "redo_of": {"type": ["integer", "null"]},
                         "generation": {"type": "integer", "minimum": 0},
                         "generations": {"type": "integer", "minimum": 1},
                         "best_utility": {"type": ["number", "null"]},
@@ -520,9 +522,12 @@ def summary_table(result: CurriculumResult) -> str:
                 else "not a success: the retry started from the unpolished best"
             )
         )
-    inserted = [str(s.index) for s in result.stages if s.planned is None]
+    inserted = [str(s.index) for s in result.stages if s.planned is None and s.redo_of is None]
     if inserted:
         lines.append(f"  inserted by a split of a failed step: stage {', '.join(inserted)}")
+    redos = [f"{s.index} (stage {s.redo_of}'s box)" for s in result.stages if s.redo_of is not None]
+    if redos:
+        lines.append(f"  redone from an earlier start after a backtrack: stage {', '.join(redos)}")
     for s in result.stages:
         r = s.refinement
         if r is not None:

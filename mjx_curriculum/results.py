@@ -79,6 +79,9 @@ class StageResult:
     # Which of the configured stages this one attempted (its index in the run's list of environments);
     # None for a stage that a split inserted (CurriculumConfig.split_failed).
     planned: int | None = None
+    # The earlier stage whose box this one solves again after a backtrack (CurriculumConfig.backtrack),
+    # from that stage's start; None for every other stage.
+    redo_of: int | None = None
 
     def summary(self) -> dict[str, Any]:
         """Every field but the arrays, under its ``metrics.json`` name (times in ``*_s``)."""
@@ -227,7 +230,7 @@ class CurriculumResult:
         """What a checkpoint's progress record (``checkpoint.read_progress``) says a run has done.
 
         A run stopped before its end keeps its finished stages and, in ``stopped``, the stage in
-        flight: ``stage``, ``env``, ``planned``, ``generation`` (run by the last save),
+        flight: ``stage``, ``env``, ``planned``, ``redo_of``, ``generation`` (run by the last save),
         ``generations`` (the stage's budget), ``best_utility`` (its best so far, counting its start),
         ``initial_utility``, ``restarts`` and ``best_per_generation`` (:func:`mjx_curriculum.stopped_result`
         adds ``best_knots`` from the checkpoint's carry). A run stopped inside a polish
@@ -266,11 +269,14 @@ class CurriculumResult:
             entry = progress["schedule"][stage]
             best = [float(v) for v in progress["best"]]
             initial = progress["initial_utility"]
-            finite = [v for v in [initial, *best] if v is not None and np.isfinite(v)]
+            # A redo's start is not one of its candidates (CurriculumConfig.backtrack).
+            candidates = best if entry.get("redo_of") is not None else [initial, *best]
+            finite = [v for v in candidates if v is not None and np.isfinite(v)]
             stopped = {
                 "stage": stage,
                 "env": dict(entry["env"]),
                 "planned": entry["planned"],
+                "redo_of": entry.get("redo_of"),
                 "generation": int(progress["generation"]),
                 "generations": int(stage_generations),
                 "best_utility": max(finite) if finite else None,

@@ -183,6 +183,9 @@ def test_strategies_by_name(tiny_task, strategy):
         ({"split_min_step": -0.01}, "split_min_step"),
         ({"split_min_step": float("inf")}, "split_min_step"),
         ({"split_min_step": True}, "split_min_step"),
+        ({"backtrack": -1}, "backtrack"),
+        ({"backtrack": True}, "backtrack"),
+        ({"backtrack": 1.5}, "backtrack"),
     ],
 )
 def test_config_validation(kwargs, match):
@@ -734,6 +737,9 @@ def test_fingerprint_leaves_out_options_at_their_old_defaults(tmp_path, tiny_tas
     mc.run_curriculum(tiny_task, config, checkpoint_dir=tmp_path / "a")
     assert not {"mjx_impl", "speed_penalty", "contact_penalty"} & set(seen[-1]["fitness_options"])
     assert not {"retime", "split_failed", "split_min_step", "polish_failed", "replay_gate"} & set(seen[-1])
+    # Not hashed at any value: it acts only where a run would end, so a resume may raise it.
+    mc.run_curriculum(tiny_task, dataclasses.replace(config, backtrack=2), checkpoint_dir=tmp_path / "c")
+    assert "backtrack" not in seen[-1]
     warp = dataclasses.replace(config, fitness_options=mc.FitnessOptions(mjx_impl="warp"))
     mc.run_curriculum(tiny_task, warp, checkpoint_dir=tmp_path / "b")
     assert seen[-1]["fitness_options"]["mjx_impl"] == "warp"
@@ -868,6 +874,141 @@ def test_split_failed_survives_a_stop_and_resume(step_limited, tmp_path):
     assert [s.planned for s in result.stages] == [s.planned for s in reference.stages]
     for a, b in zip(result.stages, reference.stages, strict=True):
         np.testing.assert_array_equal(a.best_knots, b.best_knots)
+
+
+class _TriesLimited(search_lib.Search):
+    """A search whose success test at box ``h`` gives ``OUTCOMES[h]`` in turn to its first decisions
+    there (looks and stage results: the evaluations ``judge`` makes), and passes every later one:
+    a box may be solved only by a later attempt, such as a backtrack's. The counts are kept on the
+    class, so that a run stopped and resumed sees one history."""
+
+    OUTCOMES: ClassVar[dict] = {}
+    judged: ClassVar[dict] = {}
+
+    def judge(self, knots, env):
+        m = super().judge(knots, env)
+        h, cls = round(float(env.box_height), 6), type(self)
+        n = cls.judged.get(h, 0)
+        cls.judged[h] = n + 1
+        outcomes = cls.OUTCOMES.get(h, [])
+        return m._replace(success=m.success & (outcomes[n] if n < len(outcomes) else True))
+
+
+@pytest.fixture
+def tries_limited(tiny_task, monkeypatch):
+    easy = _always_succeeds(tiny_task)
+    monkeypatch.setattr(search_lib, "Search", _TriesLimited)
+
+    def reset(outcomes):
+        _TriesLimited.OUTCOMES = dict(outcomes)
+        _TriesLimited.judged = {}
+
+    return easy, reset
+
+
+def test_backtrack_redoes_the_last_box_from_its_start_and_retries(tries_limited):
+    easy, reset = tries_limited
+    reset({0.05: [False], 0.1: [False]})
+    r = mc.run_curriculum(easy, mc.CurriculumConfig(**TINY, backtrack=2))
+    # 0.05 fails once: box 0 is redone, then 0.05 passes; 0.10 fails once: 0.05 is redone, then 0.10.
+    assert [s.env["box_height"] for s in r.stages] == pytest.approx([0.0, 0.05, 0.0, 0.05, 0.1, 0.05, 0.1])
+    assert [s.success for s in r.stages] == [True, False, True, True, False, True, True]
+    assert [s.redo_of for s in r.stages] == [None, None, 0, None, None, 3, None]
+    assert [s.planned for s in r.stages] == [0, 1, 0, 1, 2, 1, 2]
+    assert r.solved and r.failed_stage is None
+    for redo, of in ((r.stages[2], r.stages[0]), (r.stages[5], r.stages[3])):
+        # From the redone stage's own start, to a best that is one of its members, not that start.
+        np.testing.assert_array_equal(redo.initial_knots, of.initial_knots)
+        assert not np.array_equal(redo.best_knots, redo.initial_knots)
+        assert redo.retime is None and redo.generations == TINY["generations"]
+    # The retry starts from the redo's jump.
+    np.testing.assert_array_equal(r.stages[3].initial_knots, r.stages[2].best_knots)
+    np.testing.assert_array_equal(r.stages[6].initial_knots, r.stages[5].best_knots)
+    assert "redone from an earlier start after a backtrack: stage 2 (stage 0's box), 5 (stage 3's box)" in (
+        report.summary_table(r)
+    )
+    jsonschema.validate(
+        {
+            "schema_version": 1,
+            "task": easy.name,
+            "device": "cpu",
+            "curriculum": r.summary(),
+            "baseline": None,
+        },
+        report.METRICS_SCHEMA,
+    )
+    # One backtrack is spent at 0.05 m; the failure at 0.10 m then ends the run.
+    reset({0.05: [False], 0.1: [False]})
+    one = mc.run_curriculum(easy, mc.CurriculumConfig(**TINY, backtrack=1))
+    assert [s.success for s in one.stages] == [True, False, True, True, False] and one.failed_stage == 4
+    # Off (the default), the first failure ends it, as before.
+    reset({0.05: [False], 0.1: [False]})
+    off = mc.run_curriculum(easy, mc.CurriculumConfig(**TINY))
+    assert [s.success for s in off.stages] == [True, False] and off.failed_stage == 1
+
+
+def test_backtrack_goes_behind_stages_solved_by_their_start(tries_limited):
+    easy, reset = tries_limited
+    # With looks, 0.05 and 0.10 m are solved by their warm start before any generation; 0.15 m fails.
+    reset({0.0: [False], 0.15: [False, False]})
+    config = mc.CurriculumConfig(
+        **dict(TINY, heights=(0.0, 0.05, 0.1, 0.15)), stop_when_solved=True, backtrack=1
+    )
+    r = mc.run_curriculum(easy, config)
+    assert [s.env["box_height"] for s in r.stages] == pytest.approx(
+        [0.0, 0.05, 0.1, 0.15, 0.0, 0.05, 0.1, 0.15]
+    )
+    assert [s.generations for s in r.stages] == [3, 0, 0, 3, 3, 0, 0, 0]
+    assert [s.redo_of for s in r.stages] == [None, None, None, None, 0, None, None, None]
+    assert r.solved
+    # The last jump a search found was stage 0's: redone from its start, then every box since.
+    np.testing.assert_array_equal(r.stages[4].initial_knots, r.stages[0].initial_knots)
+    np.testing.assert_array_equal(r.stages[5].initial_knots, r.stages[4].best_knots)
+
+
+def test_a_failed_redo_is_redone(tries_limited):
+    easy, reset = tries_limited
+    config = mc.CurriculumConfig(**dict(TINY, heights=(0.0, 0.05)), backtrack=2)
+    # Box 0 passes, fails its redo, passes the redo's redo; 0.05 m passes its retry after that.
+    reset({0.0: [True, False], 0.05: [False]})
+    r = mc.run_curriculum(easy, config)
+    assert [s.env["box_height"] for s in r.stages] == pytest.approx([0.0, 0.05, 0.0, 0.0, 0.05])
+    assert [s.success for s in r.stages] == [True, False, False, True, True]
+    assert [s.redo_of for s in r.stages] == [None, None, 0, 0, None]
+    assert r.solved
+    # Both redos from stage 0's start, with keys of their own.
+    np.testing.assert_array_equal(r.stages[3].initial_knots, r.stages[0].initial_knots)
+    assert not np.array_equal(r.stages[3].best_knots, r.stages[2].best_knots)
+    # A first stage that fails has no solved box to go back to.
+    reset({0.0: [False]})
+    first = mc.run_curriculum(easy, config)
+    assert len(first.stages) == 1 and first.failed_stage == 0
+
+
+def test_backtrack_gives_the_baseline_the_larger_budget(tiny_task):
+    config = mc.CurriculumConfig(**TINY, split_failed=2, backtrack=1)
+    # (M + S) stages, and M + S + 1 more for the backtrack: the most a backtrack may insert.
+    assert config.baseline_generations(tiny_task) == 3 * ((3 + 2) + (3 + 2 + 1))
+    assert mc.CurriculumConfig(**TINY).baseline_generations(tiny_task) == 3 * 3
+
+
+def test_a_finished_run_resumed_with_backtracks_goes_on(tries_limited, tmp_path):
+    easy, reset = tries_limited
+    reset({0.05: [False], 0.1: [False]})
+    reference = mc.run_curriculum(easy, mc.CurriculumConfig(**TINY, backtrack=2))
+    reset({0.05: [False], 0.1: [False]})
+    ended = mc.run_curriculum(easy, mc.CurriculumConfig(**TINY), checkpoint_dir=tmp_path / "c")
+    assert ended.failed_stage == 1 and len(ended.stages) == 2
+    # The same folder with two backtracks: it goes on from its failure as one run with them would have.
+    resumed = mc.run_curriculum(easy, mc.CurriculumConfig(**TINY, backtrack=2), checkpoint_dir=tmp_path / "c")
+    assert [s.env for s in resumed.stages] == [s.env for s in reference.stages]
+    assert [s.redo_of for s in resumed.stages] == [s.redo_of for s in reference.stages]
+    for a, b in zip(resumed.stages, reference.stages, strict=True):
+        np.testing.assert_array_equal(a.best_knots, b.best_knots)
+    assert resumed.solved
+    # Resumed again with the same backtracks, the finished run has nothing more to do.
+    again = mc.run_curriculum(easy, mc.CurriculumConfig(**TINY, backtrack=2), checkpoint_dir=tmp_path / "c")
+    assert len(again.stages) == len(resumed.stages)
 
 
 class _PolishLimited(_StepLimited):

@@ -91,6 +91,23 @@ def test_resume_of_finished_run_reproduces_it(run_folder):
     ]
 
 
+def test_resume_may_raise_the_backtracks_and_saves_them(tmp_path, capsys):
+    out = tmp_path / "cheetah"
+    args = [*FAST, "--out", str(out), "--no-video", "--skip-baseline", "--heights", "0"]
+    assert _cli.main("half_cheetah_jump", "test", args) == 0
+    assert json.loads((out / "config.json").read_text())["config"]["backtrack"] == 0
+    capsys.readouterr()
+    resume = ["--out", str(out), "--resume", "--duration", "0.2"]
+    assert _cli.main("half_cheetah_jump", "test", [*resume, "--backtrack", "2"]) == 0
+    assert "backtracks: 0 -> 2 (saved to config.json)" in capsys.readouterr().out
+    assert json.loads((out / "config.json").read_text())["config"]["backtrack"] == 2
+    # A bad value is refused like any other, and the folder keeps its setting.
+    with pytest.raises(SystemExit) as e:
+        _cli.main("half_cheetah_jump", "test", [*resume, "--backtrack", "-1"])
+    assert e.value.code == 2 and "backtrack" in capsys.readouterr().err
+    assert json.loads((out / "config.json").read_text())["config"]["backtrack"] == 2
+
+
 def test_cheetah_command_runs(tmp_path):
     out = tmp_path / "cheetah"
     args = [*FAST, "--out", str(out), "--no-video", "--skip-baseline"]
@@ -124,6 +141,7 @@ def test_cheetah_command_runs(tmp_path):
         (["--retime", "19"], "retime must be at most"),
         (["--split-failed", "-1"], "split_failed"),
         (["--split-min-step", "-0.01"], "split_min_step"),
+        (["--backtrack", "-1"], "backtrack"),
         (["--polish-failed", "-1"], "polish limit"),
         (["--polish-failed", "1", "--polish-population", "1"], "polish population"),
         (["--polish-generations", "5"], "need --polish-failed"),
@@ -296,6 +314,8 @@ def test_fast_preset_laikago_stage_starts_restarts_and_contact_limit():
     assert gated.fitness_options.robust_gate and gated.fitness_options.episodes == 4
     assert _cli.resolve_config(parse(["--split-min-step", "0.025"]), laikago, mc).split_min_step == 0.025
     assert _cli.resolve_config(parse(["--split-min-step", "0"]), laikago, mc).split_min_step == 0.0
+    assert plain.backtrack == 0 and config.backtrack == 0
+    assert _cli.resolve_config(parse(["--backtrack", "2"]), laikago, mc).backtrack == 2
     # 0 switches the preset's stage-start retiming and restarts off.
     off = _cli.resolve_config(parse(["--retime", "0", "--restart-patience", "0"]), laikago, mc)
     assert (off.retime, off.restart_patience) == (0, None)
