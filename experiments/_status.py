@@ -40,7 +40,7 @@ def _run_lines(name: str, progress: dict, generations: int, polish: dict | None 
         for s in finished:
             outcome = "solved" if s["success"] else "failed"
             lines.append(
-                f"  stage {s['index']} box {_height(s['env'])}: {outcome} after {s['generations']} "
+                f"  stage {s['index']} box {_height(s['env'])}{_redo(s)}: {outcome} after {s['generations']} "
                 f"generations, best {s['best_utility']:.3f}, goal {s['goal_distance']:.3f} m"
             )
     else:
@@ -64,9 +64,11 @@ def _run_lines(name: str, progress: dict, generations: int, polish: dict | None 
         return lines
     stage = int(progress["stage"])
     env = schedule[stage]["env"] if stage < len(schedule) else None
-    where = f"stage {stage}" + (f" box {_height(env)}" if env is not None else "")
+    where = f"stage {stage}" + (f" box {_height(env)}{_redo(schedule[stage])}" if env is not None else "")
     gen = int(progress["generation"])
-    best = _best(progress["best"], progress["initial_utility"])
+    # A redo's start is not one of its candidates (CurriculumConfig.backtrack).
+    redo = env is not None and schedule[stage].get("redo_of") is not None
+    best = _best(progress["best"], None if redo else progress["initial_utility"])
     restarts = progress.get("restarts")  # absent from checkpoints written before it was recorded
     lines.append(
         f"  now {where}: generation {gen} of {generations}, best so far {best:.3f} "
@@ -82,6 +84,11 @@ def _run_lines(name: str, progress: dict, generations: int, polish: dict | None 
             f"take at most {_duration(pace * left)}"
         )
     return lines
+
+
+def _redo(entry: dict) -> str:
+    """`` (a redo of stage N's box)`` for a stage or schedule entry that a backtrack inserted."""
+    return "" if entry.get("redo_of") is None else f" (a redo of stage {entry['redo_of']}'s box)"
 
 
 def _duration(seconds: float) -> str:
@@ -105,6 +112,7 @@ def status_lines(out: Path, stage_generations: int, baseline_generations: int, s
     from mjx_curriculum.polish import checkpoint_folder
 
     lines = []
+    going_on = False  # a run whose checkpoint is not at its end
     for name, generations in (("curriculum", stage_generations), ("baseline", baseline_generations)):
         if name in skip:
             lines.append(f"{name}: skipped")
@@ -118,6 +126,7 @@ def status_lines(out: Path, stage_generations: int, baseline_generations: int, s
             k = len(found[1].get("polishes", []))
             inner = read_progress(checkpoint_folder(out / "checkpoints" / name, k))
             polish = None if inner is None else inner[1]
+        going_on = going_on or not found[1]["done"]
         lines += _run_lines(name, found[1], generations, polish)
     metrics = out / "metrics.json"
     if metrics.is_file():
@@ -127,6 +136,8 @@ def status_lines(out: Path, stage_generations: int, baseline_generations: int, s
             stopped = False
         if stopped:
             lines.append("the run was stopped: metrics.json holds what its checkpoints held then")
+        elif going_on:  # a finished run resumed with more to do (--backtrack)
+            lines.append("metrics.json holds the run's earlier end: it has gone on since")
         else:
             lines.append("the run has ended: metrics.json is written")
     return lines

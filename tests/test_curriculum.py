@@ -994,20 +994,39 @@ def test_backtrack_gives_the_baseline_the_larger_budget(tiny_task):
 
 def test_a_finished_run_resumed_with_backtracks_goes_on(tries_limited, tmp_path):
     easy, reset = tries_limited
+    config = mc.CurriculumConfig(**dict(TINY, checkpoint_every=1))
+    more = dataclasses.replace(config, backtrack=2)
     reset({0.05: [False], 0.1: [False]})
-    reference = mc.run_curriculum(easy, mc.CurriculumConfig(**TINY, backtrack=2))
+    reference = mc.run_curriculum(easy, more)
     reset({0.05: [False], 0.1: [False]})
-    ended = mc.run_curriculum(easy, mc.CurriculumConfig(**TINY), checkpoint_dir=tmp_path / "c")
+    ended = mc.run_curriculum(easy, config, checkpoint_dir=tmp_path / "c")
     assert ended.failed_stage == 1 and len(ended.stages) == 2
-    # The same folder with two backtracks: it goes on from its failure as one run with them would have.
-    resumed = mc.run_curriculum(easy, mc.CurriculumConfig(**TINY, backtrack=2), checkpoint_dir=tmp_path / "c")
+
+    def ask(p):
+        if (p.stage, p.generation) == (2, 2):  # inside the redo of box 0
+            mc.request_stop()
+
+    # The same folder with two backtracks goes on from its failure; stopped inside the redo, the
+    # status says what it redoes, and its best so far is a member's, not the start's.
+    with pytest.raises(KeyboardInterrupt):
+        mc.run_curriculum(easy, more, checkpoint_dir=tmp_path / "c", progress=ask)
+    _, progress = mc.checkpoint.read_progress(tmp_path / "c")
+    lines = _run_lines("curriculum", progress, 3)
+    assert "now stage 2 box 0 m (a redo of stage 0's box): generation 2 of 3" in lines[-2], lines
+    assert f"best so far {max(progress['best']):.3f}" in lines[-2]
+    stopped = mc.stopped_result(easy, more, tmp_path / "c")
+    assert stopped.stopped["redo_of"] == 0 and stopped.stopped["best_utility"] == pytest.approx(
+        max(progress["best"])
+    )
+    # Resumed, it ends as one run with the backtracks from the start would have.
+    resumed = mc.run_curriculum(easy, more, checkpoint_dir=tmp_path / "c")
     assert [s.env for s in resumed.stages] == [s.env for s in reference.stages]
     assert [s.redo_of for s in resumed.stages] == [s.redo_of for s in reference.stages]
     for a, b in zip(resumed.stages, reference.stages, strict=True):
         np.testing.assert_array_equal(a.best_knots, b.best_knots)
     assert resumed.solved
     # Resumed again with the same backtracks, the finished run has nothing more to do.
-    again = mc.run_curriculum(easy, mc.CurriculumConfig(**TINY, backtrack=2), checkpoint_dir=tmp_path / "c")
+    again = mc.run_curriculum(easy, more, checkpoint_dir=tmp_path / "c")
     assert len(again.stages) == len(resumed.stages)
 
 
