@@ -162,7 +162,7 @@ class CurriculumConfig:
         whose best must be one of its sampled members (not its start: so not
         the jump that led to the failure), solves the boxes solved since again
         from the new jump, and tries the failed box again. A redo that fails is
-        redone (one more backtrack). Each stage a backtrack inserts gets K
+        redone (one more backtrack), never polished or split. Each stage a backtrack inserts gets K
         generations; a backtrack inserts at most ``M + split_failed + 1``
         stages (the redo, one per box solved by then, the retry), so the
         baseline's budget grows by that many stages' K for each. It changes

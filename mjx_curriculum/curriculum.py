@@ -518,7 +518,13 @@ def _run(
                 host.solved += int(result.success)
                 progress_state["stages"].append(result.to_json())
                 split = None
-                to_polish = None if result.success else _polish_target(config, stage_results, progress_state)
+                # A failed redo is neither polished nor split (the last solved box may be taller than
+                # its own): it is redone, while backtracks last.
+                to_polish = (
+                    None
+                    if result.success or redo_of is not None
+                    else _polish_target(config, stage_results, progress_state)
+                )
                 if to_polish is not None:
                     # The solved stage's best polished, then the failed step again from it. Saved
                     # first: a stop inside the polish resumes there, not at this stage's end.
@@ -527,7 +533,9 @@ def _run(
                     if checkpointer is not None:
                         _save(checkpointer, carry, progress_state, timer, t0)
                     best_knots = polish(progress_state["polishing"])
-                elif not result.success and progress_state["splits"] < config.split_failed:
+                elif (
+                    not result.success and redo_of is None and progress_state["splits"] < config.split_failed
+                ):
                     split = _split(stage_results, schedule[stage], config.split_min_step)
                 if split is not None:
                     # The midpoint, from the last solved stage's (polished) best, then the failed one again.

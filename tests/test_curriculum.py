@@ -985,6 +985,28 @@ def test_a_failed_redo_is_redone(tries_limited):
     assert len(first.stages) == 1 and first.failed_stage == 0
 
 
+def test_a_failed_redo_is_not_split(tries_limited):
+    easy, reset = tries_limited
+    # 0.02 and 0.10 m are solved by their start; 0.12 m fails, and a 10 mm half-step is under the
+    # splits' floor: a backtrack redoes box 0. That redo fails; the last solved box (0.10 m) is
+    # taller than box 0, and a split between the two would start from the 0.10 m jump: not made.
+    reset({0.0: [False, True, False], 0.12: [False, False]})
+    config = mc.CurriculumConfig(
+        **dict(TINY, heights=(0.0, 0.02, 0.1, 0.12)),
+        stop_when_solved=True,
+        split_failed=3,
+        split_min_step=0.03,
+        backtrack=2,
+    )
+    r = mc.run_curriculum(easy, config)
+    assert [s.env["box_height"] for s in r.stages] == pytest.approx(
+        [0.0, 0.02, 0.1, 0.12, 0.0, 0.0, 0.02, 0.1, 0.12]
+    )
+    assert [s.redo_of for s in r.stages] == [None, None, None, None, 0, 0, None, None, None]
+    assert [s.success for s in r.stages] == [True, True, True, False, False, True, True, True, True]
+    assert r.solved
+
+
 def test_backtrack_gives_the_baseline_the_larger_budget(tiny_task):
     config = mc.CurriculumConfig(**TINY, split_failed=2, backtrack=1)
     # (M + S) stages, and M + S + 1 more for the backtrack: the most a backtrack may insert.
