@@ -745,6 +745,20 @@ def test_fingerprint_leaves_out_options_at_their_old_defaults(tmp_path, tiny_tas
     assert seen[-1]["fitness_options"]["mjx_impl"] == "warp"
 
 
+def _validate_metrics(task, result) -> None:
+    """``result`` as a curriculum in ``metrics.json`` validates against the documented schema."""
+    jsonschema.validate(
+        {
+            "schema_version": 1,
+            "task": task.name,
+            "device": "cpu",
+            "curriculum": result.summary(),
+            "baseline": None,
+        },
+        report.METRICS_SCHEMA,
+    )
+
+
 class _StepLimited(search_lib.Search):
     """A search whose success test also fails any box more than ``STEP`` m above the tallest one it
     has passed (every other state passes): a curriculum whose steps are too tall fails, and one whose
@@ -803,16 +817,7 @@ def test_split_failed_inserts_the_midpoint_and_retries(step_limited):
     np.testing.assert_array_equal(r.stages[5].initial_knots, r.stages[3].best_knots)
     assert r.env_steps == 7 * 2 * 8 * easy.num_steps * easy.n_substeps
     assert "inserted by a split of a failed step: stage 2, 5" in report.summary_table(r)
-    jsonschema.validate(
-        {
-            "schema_version": 1,
-            "task": easy.name,
-            "device": "cpu",
-            "curriculum": r.summary(),
-            "baseline": None,
-        },
-        report.METRICS_SCHEMA,
-    )
+    _validate_metrics(easy, r)
 
 
 def test_split_failed_stops_when_its_splits_are_spent(step_limited):
@@ -927,16 +932,7 @@ def test_backtrack_redoes_the_last_box_from_its_start_and_retries(tries_limited)
     assert "redone from an earlier start after a backtrack: stage 2 (stage 0's box), 5 (stage 3's box)" in (
         report.summary_table(r)
     )
-    jsonschema.validate(
-        {
-            "schema_version": 1,
-            "task": easy.name,
-            "device": "cpu",
-            "curriculum": r.summary(),
-            "baseline": None,
-        },
-        report.METRICS_SCHEMA,
-    )
+    _validate_metrics(easy, r)
     # One backtrack is spent at 0.05 m; the failure at 0.10 m then ends the run.
     reset({0.05: [False], 0.1: [False]})
     one = mc.run_curriculum(easy, mc.CurriculumConfig(**TINY, backtrack=1))
