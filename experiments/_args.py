@@ -247,8 +247,8 @@ def build_parser(task_name: str, description: str) -> argparse.ArgumentParser:
         help="when a failed step is not recovered (by a polish or a split), back up this many times in "
         "all instead of ending: the last box whose jump a search found is solved again from that "
         "stage's start by a fresh search, the boxes solved since again from the new jump, then the "
-        "failed box is retried (0, the default, is off). With --resume it may be raised: a run "
-        "that ended on a failure then goes on",
+        "failed box is retried; a redo that fails goes one jump further back (0, the default, is "
+        "off). With --resume it may be raised: a run that ended on a failure then goes on",
     )
     p.add_argument(
         "--polish-failed",

@@ -162,7 +162,10 @@ class CurriculumConfig:
         whose best must be one of its sampled members (not its start: so not
         the jump that led to the failure), solves the boxes solved since again
         from the new jump, and tries the failed box again. A redo that fails is
-        redone (one more backtrack), never polished or split. Each stage a backtrack inserts gets K
+        never polished or split: it goes one jump further back (one more
+        backtrack), to the stage whose jump the redone stage started from,
+        and solves the boxes from there again (from its own start when there
+        is no jump further back). Each stage a backtrack inserts gets K
         generations; a backtrack inserts at most ``M + split_failed + 1``
         stages (the redo, one per box solved by then, the retry), so the
         baseline's budget grows by that many stages' K for each. It changes

@@ -660,31 +660,77 @@ def _backtrack(
     The redone stage is the last one whose jump a search found: a stage solved by its start alone
     (no generation) moved on the jump before it, so the backtrack goes behind it. Its box is redone
     from that stage's start, the boxes solved since are solved again from the new jump, then the
-    failed box is retried. A redo that fails is redone once more (what follows it is already next
-    in the schedule).
+    failed box is retried. A redo that fails goes one jump further back: the stage whose jump the
+    redone stage started from (again past stages solved by their start) is redone, then the boxes
+    on the way to the failed redo's; what followed that redo is already next in the schedule. With
+    no jump further back, the failed redo is redone from its own start.
     """
     if progress["backtracks"] >= config.backtrack:
         return None
     entry = schedule[failed]
     if entry.get("redo_of") is not None:
-        inserted = [dict(entry)]
+        back = _searched_ancestor(stages, _started_from(stages, entry["redo_of"]))
+        if back is None:
+            inserted = [dict(entry)]
+        else:
+            inserted = [_redo_entry(stages[back])]
+            lineage, at = [], entry["redo_of"]
+            while at is not None and at != back:  # the boxes from the redone jump up to the failed redo's
+                lineage.insert(0, stages[at])
+                at = _started_from(stages, at)
+            inserted += _entries(lineage, exclude=[inserted[0]["env"]])
     else:
         solved = [s for s in stages if s.success]
         if not solved:
             return None
         searched = [s for s in solved if s.generations > 0 or s.redo_of is not None]
         redone = searched[-1] if searched else solved[-1]
-        # A redo of a redo starts where the first one did: the original stage's start.
-        origin = redone.redo_of if redone.redo_of is not None else redone.index
-        inserted = [{"env": dict(redone.env), "planned": redone.planned, "redo_of": origin}]
-        for s in solved:
-            if s.index > redone.index and s.env not in [e["env"] for e in inserted] and s.env != entry["env"]:
-                inserted.append({"env": dict(s.env), "planned": s.planned})
+        inserted = [_redo_entry(redone)]
+        since = [s for s in solved if s.index > redone.index]
+        inserted += _entries(since, exclude=[inserted[0]["env"], entry["env"]])
         inserted.append(dict(entry))
     schedule[failed + 1 : failed + 1] = inserted
     progress["backtracks"] += 1
-    origin = next(s for s in stages if s.index == inserted[0]["redo_of"])
-    return np.asarray(origin.initial_knots, np.float32)
+    return np.asarray(stages[inserted[0]["redo_of"]].initial_knots, np.float32)
+
+
+def _redo_entry(stage: StageResult) -> dict:
+    """The schedule entry that redoes ``stage``'s box from its start; a redo of a redo starts where
+    the first one did: the original stage's start."""
+    origin = stage.redo_of if stage.redo_of is not None else stage.index
+    return {"env": dict(stage.env), "planned": stage.planned, "redo_of": origin}
+
+
+def _entries(stages: list[StageResult], exclude: list[dict]) -> list[dict]:
+    """Schedule entries for the boxes of ``stages``, in order, each once, none of ``exclude``'s."""
+    entries: list[dict] = []
+    for s in stages:
+        if s.env not in exclude and s.env not in [e["env"] for e in entries]:
+            entries.append({"env": dict(s.env), "planned": s.planned})
+    return entries
+
+
+def _started_from(stages: list[StageResult], index: int) -> int | None:
+    """The stage whose best (or polished best) stage ``index`` of a run that stops on failure
+    started from; None for the first stage. The rules of the driver: after a solved stage its best;
+    after a failed one (a split's midpoint or retry, a polish's retry) the last solved stage's; a
+    redo started where the stage it redoes did."""
+    s = stages[index]
+    if s.redo_of is not None:
+        return _started_from(stages, s.redo_of)
+    if index == 0:
+        return None
+    if stages[index - 1].success:
+        return index - 1
+    return next((t.index for t in reversed(stages[:index]) if t.success), None)
+
+
+def _searched_ancestor(stages: list[StageResult], index: int | None) -> int | None:
+    """``index``, or the first stage back along its line of starts whose jump a search found (a
+    redo, or a stage that ran generations): a stage solved by its start carried the jump before it."""
+    while index is not None and stages[index].generations == 0 and stages[index].redo_of is None:
+        index = _started_from(stages, index)
+    return index
 
 
 def _polish_target(config: CurriculumConfig, stages: list[StageResult], progress: dict) -> StageResult | None:

@@ -981,6 +981,24 @@ def test_a_failed_redo_is_redone(tries_limited):
     assert len(first.stages) == 1 and first.failed_stage == 0
 
 
+def test_a_failed_redo_goes_one_jump_further_back(tries_limited):
+    easy, reset = tries_limited
+    # 0.10 m fails; the redo of 0.05 m from its start fails too: box 0, whose jump 0.05 m started
+    # from, is redone, then 0.05 m from the new jump, then 0.10 m is retried (next already).
+    reset({0.05: [True, False], 0.1: [False]})
+    r = mc.run_curriculum(easy, mc.CurriculumConfig(**TINY, backtrack=2))
+    assert [s.env["box_height"] for s in r.stages] == pytest.approx([0.0, 0.05, 0.1, 0.05, 0.0, 0.05, 0.1])
+    assert [s.redo_of for s in r.stages] == [None, None, None, 1, 0, None, None]
+    assert [s.success for s in r.stages] == [True, True, False, False, True, True, True]
+    assert r.solved
+    np.testing.assert_array_equal(r.stages[3].initial_knots, r.stages[1].initial_knots)
+    np.testing.assert_array_equal(r.stages[4].initial_knots, r.stages[0].initial_knots)
+    np.testing.assert_array_equal(r.stages[5].initial_knots, r.stages[4].best_knots)
+    np.testing.assert_array_equal(r.stages[6].initial_knots, r.stages[5].best_knots)
+    # The line of starts the driver followed, as the backtrack reads it.
+    assert [cur._started_from(r.stages, i) for i in range(7)] == [None, 0, 1, 0, None, 4, 5]
+
+
 def test_a_failed_redo_is_not_split(tries_limited):
     easy, reset = tries_limited
     # 0.02 and 0.10 m are solved by their start; 0.12 m fails, and a 10 mm half-step is under the
