@@ -809,6 +809,43 @@ def test_the_seed7_run_from_flat_ground_is_as_recorded(laikago):
     )
 
 
+def test_the_seed7_run_resumed_with_same_start_backtracks_is_as_recorded(laikago):
+    # docs/RESULTS.md, "seed 7 with backtracks": the finished seed-7 run resumed with three
+    # backtracks under their first rule (a failed redo redone from the same start), stopped in the
+    # third. Its first ten stages are the run's own; the two redos of the 0.15 m box, from stage 5's
+    # start, each ended astride the box, short of the goal beyond it.
+    _, fitness = _fast_preset_fitness(laikago)
+    name = "laikago_cpu_native_fast_preset_from_flat_seed7_backtrack_same_start"
+    before = "laikago_cpu_native_fast_preset_from_flat_seed7"
+    record, heights = _from_flat_run(name, 7)
+    assert _result_json(f"{name}_config.json")["config"]["backtrack"] == 3
+    np.testing.assert_allclose(
+        heights, [0.0, 0.05, 0.1, 0.15, 0.125, 0.15, 0.2, 0.175, 0.1625, 0.175, 0.15, 0.15]
+    )
+    stages = record["stages"]
+    # The same records (the field added with backtracks aside: null in each of them).
+    assert [{k: v for k, v in st.items() if k != "redo_of"} for st in stages[:10]] == _result_json(
+        f"{before}_metrics.json"
+    )["curriculum"]["stages"]
+    assert all(st["redo_of"] is None for st in stages[:10])
+    for i in range(10):
+        key = f"curriculum_stage{i}_best_knots"
+        np.testing.assert_array_equal(
+            _result_knots(f"{name}_knots.npz", key), _result_knots(f"{before}_knots.npz", key)
+        )
+    assert [s.get("redo_of") for s in stages[10:]] == [5, 5] and record["stopped"]["redo_of"] == 5
+    start = _result_knots(f"{name}_knots.npz", "curriculum_stage5_initial_knots")
+    for i in (10, 11):
+        np.testing.assert_array_equal(
+            _result_knots(f"{name}_knots.npz", f"curriculum_stage{i}_initial_knots"), start
+        )
+        assert not stages[i]["success"] and stages[i]["generations"] == 300
+    failed = _assert_stages_as_recorded(fitness, name, stages[10:])
+    for i in (10, 11):
+        assert float(failed[i].goal_distance[0]) > 0.4
+        assert laikago.box_near_x < float(failed[i].final_position[0, 0]) < laikago.box_far_x + 0.1
+
+
 def test_the_h200_fast_preset_run_from_flat_ground_is_as_recorded(laikago):
     # docs/RESULTS.md, "the fast preset from flat ground on one H200": MJX at population 2048,
     # seed 0, eight device calls, stopped in the 0.20 m stage. The 0 and 0.05 m bests are
