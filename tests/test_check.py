@@ -1198,6 +1198,38 @@ def test_the_cheetah_curriculum_at_population_4096_on_a_gpu_is_as_recorded(cheet
     assert float(m.utility[0]) == pytest.approx(replay["utility"], rel=0.02)
 
 
+def test_the_cheetah_curriculum_at_population_4096_on_an_h100_is_as_recorded(cheetah):
+    # Seeds 1 and 2 of the same setting on one H100 (MJX; docs/RESULTS.md): both solve every stage
+    # to 0.60 m in 145 generations; seed 1's last best passes the float64 C replay, seed 2's lands on
+    # the box and fails it, on the run's host and here alike.
+    record = _result_json("time_to_solve_cheetah_h100_mjx_fast_4096x150_seeds1_2.json")
+    assert (
+        record["machine"]["device_kind"] == "NVIDIA H100 80GB HBM3" and record["options"]["backend"] == "mjx"
+    )
+    rows = {row["seed"]: row for row in record["rows"]}
+    assert sorted(rows) == [1, 2]
+    assert [(t["run"], t["seeds"], t["solved"]) for t in record["success"]] == [("curriculum", 2, 2)]
+    outcomes = {}
+    for seed, row in rows.items():
+        assert (row["run"], row["population"], row["solved"]) == ("curriculum", 4096, True)
+        assert len(row["stages"]) == 13 and sum(row["generations_run"]) == 145
+        assert all(s["success"] for s in row["stages"])
+        options = mc.CurriculumConfig.from_dict(row["config"]).fitness_options
+        fitness = mc.make_fitness(cheetah, 20, "native", options=options)
+        m = fitness.metrics(np.asarray(row["best_knots"], np.float32)[None], 0.6)
+        replay = row["stages"][-1]["check"]["replay"]
+        assert bool(m.success[0]) == replay["success"], seed
+        outcomes[seed] = (m, replay)
+    m, replay = outcomes[1]
+    assert float(m.goal_distance[0]) < 0.05 and float(m.utility[0]) == pytest.approx(
+        replay["utility"], rel=1e-3
+    )
+    # A failed end is chaotic across CPUs' float paths: its outcome, on the box and far from the goal.
+    m, replay = outcomes[2]
+    assert float(m.goal_distance[0]) > 1.0 and float(m.body_contact_time[0]) > 0.5
+    assert float(m.utility[0]) == pytest.approx(replay["utility"], rel=0.02)
+
+
 def test_the_cheetah_runs_with_and_without_the_replay_gate_are_as_recorded(cheetah):
     # docs/RESULTS.md, "Half-cheetah on MJX with and without the replay gate": the fast preset's
     # options on MJX in float32 on the CPU, population 64, seed 0. Without the gate 4 of its 13 stage
