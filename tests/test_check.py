@@ -12,6 +12,7 @@ import numpy as np
 import pytest
 
 import mjx_curriculum as mc
+from mjx_curriculum import curriculum as cur
 from mjx_curriculum import report
 from mjx_curriculum import tasks as tasks_lib
 
@@ -844,6 +845,59 @@ def test_the_seed7_run_resumed_with_same_start_backtracks_is_as_recorded(laikago
     for i in (10, 11):
         assert float(failed[i].goal_distance[0]) > 0.4
         assert laikago.box_near_x < float(failed[i].final_position[0, 0]) < laikago.box_far_x + 0.1
+
+
+def test_the_seed7_run_resumed_with_backtracks_is_as_recorded(laikago):
+    # docs/RESULTS.md, "seed 7's run with backtracks": the finished seed-7 run resumed with four.
+    # The first redid the 0.15 m box from stage 5's start and failed, as under the first rule, to
+    # the bit; the second went one jump back, redid the 0.125 m box from stage 4's start and solved
+    # it; from that jump the run solved 0.15, 0.1625, 0.175 and 0.20 m, the boxes it had failed.
+    _, fitness = _fast_preset_fitness(laikago)
+    name = "laikago_cpu_native_fast_preset_from_flat_seed7_backtrack"
+    first_rule = "laikago_cpu_native_fast_preset_from_flat_seed7_backtrack_same_start"
+    record, heights = _from_flat_run(name, 7)
+    assert _result_json(f"{name}_config.json")["config"]["backtrack"] == 4
+    stages = record["stages"]
+    assert stages[:10] == _result_json(f"{first_rule}_metrics.json")["curriculum"]["stages"][:10]
+    np.testing.assert_allclose(heights[10:16], [0.15, 0.125, 0.15, 0.1625, 0.175, 0.2])
+    assert [s["redo_of"] for s in stages[10:16]] == [5, 4, None, None, None, None]
+    assert [s["success"] for s in stages[10:16]] == [False, True, True, True, True, True]
+
+    def knots(run, i, which="best"):
+        return _result_knots(f"{run}_knots.npz", f"curriculum_stage{i}_{which}_knots")
+
+    # The first redo is the first rule's, to the bit; each redo starts at its stage's own start.
+    np.testing.assert_array_equal(knots(name, 10), knots(first_rule, 10))
+    np.testing.assert_array_equal(knots(name, 10, "initial"), knots(name, 5, "initial"))
+    np.testing.assert_array_equal(knots(name, 11, "initial"), knots(name, 4, "initial"))
+    assert not np.array_equal(knots(name, 11), knots(name, 4))
+    # The line of starts, as the backtrack read it: 0.15 m from the new 0.125 m jump, and so on.
+    results = [mc.StageResult.from_json(dict(st, **_arrays(name, st["index"]))) for st in stages]
+    assert [cur._started_from(results, i) for i in range(11, 16)] == [2, 11, 12, 13, 14]
+    # Then 0.25 m failed, astride the box, and the run was stopped in the 0.225 m step split below it.
+    assert heights[16] == pytest.approx(0.25) and not stages[16]["success"] and len(stages) == 17
+    assert (
+        record["stopped"]["env"]["box_height"] == pytest.approx(0.225)
+        and record["stopped"]["planned"] is None
+    )
+    failed = _assert_stages_as_recorded(fitness, name, stages[10:])
+    for i in (10, 16):  # astride the box's far edge: hind feet on it, front feet on the floor beyond
+        assert float(failed[i].goal_distance[0]) > 0.4
+        assert laikago.box_near_x < float(failed[i].final_position[0, 0]) < laikago.box_far_x + 0.15
+    assert all(st["check"]["replay"]["success"] for st in stages if st["success"])
+
+
+def _arrays(name, index):
+    """A recorded stage's arrays, under their ``metrics.json``-to-be names, for ``StageResult``."""
+    with np.load(RESULTS / f"{name}_knots.npz") as z:
+        keys = (
+            "best_knots",
+            "initial_knots",
+            "best_per_generation",
+            "mean_per_generation",
+            "sigma_per_generation",
+        )
+        return {k: z[f"curriculum_stage{index}_{k}"] for k in keys}
 
 
 def test_the_h200_fast_preset_run_from_flat_ground_is_as_recorded(laikago):
