@@ -811,15 +811,13 @@ def test_the_seed7_run_from_flat_ground_is_as_recorded(laikago):
 
 
 def test_the_seed7_run_resumed_with_same_start_backtracks_is_as_recorded(laikago):
-    # docs/RESULTS.md, "seed 7 with backtracks": the finished seed-7 run resumed with three
+    # docs/RESULTS.md, "seed 7's run with backtracks": the finished seed-7 run resumed with three
     # backtracks under their first rule (a failed redo redone from the same start), stopped in the
     # third. Its first ten stages are the run's own; the two redos of the 0.15 m box, from stage 5's
     # start, each ended astride the box, short of the goal beyond it.
-    _, fitness = _fast_preset_fitness(laikago)
     name = "laikago_cpu_native_fast_preset_from_flat_seed7_backtrack_same_start"
     before = "laikago_cpu_native_fast_preset_from_flat_seed7"
-    record, heights = _from_flat_run(name, 7)
-    assert _result_json(f"{name}_config.json")["config"]["backtrack"] == 3
+    fitness, record, heights = _seed7_with_backtracks(laikago, name, 3)
     np.testing.assert_allclose(
         heights, [0.0, 0.05, 0.1, 0.15, 0.125, 0.15, 0.2, 0.175, 0.1625, 0.175, 0.15, 0.15]
     )
@@ -841,10 +839,24 @@ def test_the_seed7_run_resumed_with_same_start_backtracks_is_as_recorded(laikago
             _result_knots(f"{name}_knots.npz", f"curriculum_stage{i}_initial_knots"), start
         )
         assert not stages[i]["success"] and stages[i]["generations"] == 300
-    failed = _assert_stages_as_recorded(fitness, name, stages[10:])
-    for i in (10, 11):
+    _assert_astride(laikago, _assert_stages_as_recorded(fitness, name, stages[10:]), (10, 11), 0.1)
+
+
+def _seed7_with_backtracks(laikago, name, backtracks):
+    """The fast preset's fitness, and the record and box heights of seed 7's run resumed with
+    ``backtracks``."""
+    _, fitness = _fast_preset_fitness(laikago)
+    record, heights = _from_flat_run(name, 7)
+    assert _result_json(f"{name}_config.json")["config"]["backtrack"] == backtracks
+    return fitness, record, heights
+
+
+def _assert_astride(laikago, failed, indices, margin):
+    """The recorded failures ``indices`` ended astride the box, the torso at most ``margin`` m past
+    its far edge (m), short of the goal."""
+    for i in indices:
         assert float(failed[i].goal_distance[0]) > 0.4
-        assert laikago.box_near_x < float(failed[i].final_position[0, 0]) < laikago.box_far_x + 0.1
+        assert laikago.box_near_x < float(failed[i].final_position[0, 0]) < laikago.box_far_x + margin
 
 
 def test_the_seed7_run_resumed_with_backtracks_is_as_recorded(laikago):
@@ -852,11 +864,9 @@ def test_the_seed7_run_resumed_with_backtracks_is_as_recorded(laikago):
     # The first redid the 0.15 m box from stage 5's start and failed, as under the first rule, to
     # the bit; the second went one jump back, redid the 0.125 m box from stage 4's start and solved
     # it; from that jump the run solved 0.15, 0.1625, 0.175 and 0.20 m, the boxes it had failed.
-    _, fitness = _fast_preset_fitness(laikago)
     name = "laikago_cpu_native_fast_preset_from_flat_seed7_backtrack"
     first_rule = "laikago_cpu_native_fast_preset_from_flat_seed7_backtrack_same_start"
-    record, heights = _from_flat_run(name, 7)
-    assert _result_json(f"{name}_config.json")["config"]["backtrack"] == 4
+    fitness, record, heights = _seed7_with_backtracks(laikago, name, 4)
     stages = record["stages"]
     assert stages[:10] == _result_json(f"{first_rule}_metrics.json")["curriculum"]["stages"][:10]
     np.testing.assert_allclose(heights[10:16], [0.15, 0.125, 0.15, 0.1625, 0.175, 0.2])
@@ -880,10 +890,8 @@ def test_the_seed7_run_resumed_with_backtracks_is_as_recorded(laikago):
         record["stopped"]["env"]["box_height"] == pytest.approx(0.225)
         and record["stopped"]["planned"] is None
     )
-    failed = _assert_stages_as_recorded(fitness, name, stages[10:])
-    for i in (10, 16):  # astride the box's far edge: hind feet on it, front feet on the floor beyond
-        assert float(failed[i].goal_distance[0]) > 0.4
-        assert laikago.box_near_x < float(failed[i].final_position[0, 0]) < laikago.box_far_x + 0.15
+    # 0.25 m: astride the far edge, hind feet on it, front feet on the floor beyond.
+    _assert_astride(laikago, _assert_stages_as_recorded(fitness, name, stages[10:]), (10, 16), 0.15)
     assert all(st["check"]["replay"]["success"] for st in stages if st["success"])
 
 
