@@ -12,6 +12,9 @@ inserted, started from the solved stage's best, and the failed environment is
 tried again from the inserted stage's best. With ``polish_failed`` a failed step is first
 tried again from the last solved stage's best after a short search polishes it at its own box
 (:mod:`mjx_curriculum.polish`); a split follows only if that retry fails too. With
+``backtrack``, a failure that nothing else recovers does not end the run: the last box whose jump
+a search found is solved again from its stage's start, the boxes since from the new jump, and the
+failed box is retried (a failed redo goes one jump further back; :func:`_backtrack`). With
 ``restart_patience`` the strategy restarts inside a stage whenever its best has not improved for that many generations: mean at
 the stage's best member, step size back to ``restart_sigma`` (default
 ``sigma``), covariance the identity, a fresh key; with ``restart_from="start"``
@@ -519,7 +522,7 @@ def _run(
                 progress_state["stages"].append(result.to_json())
                 split = None
                 # A failed redo is neither polished nor split (the last solved box may be taller than
-                # its own): it is redone, while backtracks last.
+                # its own): it backtracks again, while backtracks last.
                 to_polish = (
                     None
                     if result.success or redo_of is not None
