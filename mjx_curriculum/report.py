@@ -522,9 +522,18 @@ def summary_table(result: CurriculumResult) -> str:
                 else "not a success: the retry started from the unpolished best"
             )
         )
-    inserted = [str(s.index) for s in result.stages if s.planned is None and s.redo_of is None]
+    # A box outside the plan is inserted once; a later stage on the same box (the retry of a failed
+    # inserted step, or its re-solve after a backtrack) tries it again.
+    inserted, again, seen = [], [], set()
+    for s in result.stages:
+        if s.planned is None and s.redo_of is None:
+            box = round(float(s.env["box_height"]), 9)
+            (again if box in seen else inserted).append(str(s.index))
+            seen.add(box)
     if inserted:
         lines.append(f"  inserted by a split of a failed step: stage {', '.join(inserted)}")
+    if again:
+        lines.append(f"  an inserted step's box tried again: stage {', '.join(again)}")
     redos = [f"{s.index} (stage {s.redo_of}'s box)" for s in result.stages if s.redo_of is not None]
     if redos:
         lines.append(f"  redone from an earlier start after a backtrack: stage {', '.join(redos)}")

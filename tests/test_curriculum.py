@@ -837,6 +837,21 @@ def test_split_failed_stops_when_its_splits_are_spent(step_limited):
     assert len(first.stages) == 1 and first.failed_stage == 0
 
 
+def test_a_failed_inserted_step_is_split_and_tried_again(step_limited, monkeypatch):
+    easy, _ = step_limited
+    monkeypatch.setattr(_StepLimited, "STEP", 0.0125)
+    config = mc.CurriculumConfig(**dict(TINY, generations=2), split_failed=2, split_min_step=0.0125)
+    r = mc.run_curriculum(easy, config)
+    # 0.05 fails from 0, so does the inserted 0.025; 0.0125 is inserted below it, then 0.025 again
+    # (solved), then 0.05 again, which fails with the splits spent.
+    assert [s.env["box_height"] for s in r.stages] == pytest.approx([0.0, 0.05, 0.025, 0.0125, 0.025, 0.05])
+    assert [s.success for s in r.stages] == [True, False, False, True, True, False]
+    assert [s.planned for s in r.stages] == [0, 1, None, None, None, 1]
+    lines = report.summary_table(r).splitlines()
+    assert "  inserted by a split of a failed step: stage 2, 3" in lines
+    assert "  an inserted step's box tried again: stage 4" in lines
+
+
 def test_split_min_step_is_the_smallest_step_a_split_inserts(step_limited):
     easy, reset = step_limited
     # Half of the 0.05 m step is 0.025 m: a floor of 0.025 m still splits it (0.025 m inserted)...
