@@ -884,14 +884,22 @@ def test_the_seed7_run_resumed_with_backtracks_is_as_recorded(laikago):
     # The line of starts, as the backtrack read it: 0.15 m from the new 0.125 m jump, and so on.
     results = [mc.StageResult.from_json(dict(st, **_arrays(name, st["index"]))) for st in stages]
     assert [cur._started_from(results, i) for i in range(11, 16)] == [2, 11, 12, 13, 14]
-    # Then 0.25 m failed, astride the box, and the run was stopped in the 0.225 m step split below it.
-    assert heights[16] == pytest.approx(0.25) and not stages[16]["success"] and len(stages) == 17
+    # Then 0.25 m failed, astride the box; its split's 0.225 m step was solved, 0.25 m failed again
+    # from it and so did the 0.2375 m step split below; the third backtrack redid 0.225 m from
+    # stage 17's start and solved it, and the run was stopped in the 0.2375 m retry.
+    np.testing.assert_allclose(heights[16:21], [0.25, 0.225, 0.25, 0.2375, 0.225])
+    assert [s["success"] for s in stages[16:21]] == [False, True, False, False, True]
+    assert [s["redo_of"] for s in stages[16:21]] == [None, None, None, None, 17] and len(stages) == 21
+    np.testing.assert_array_equal(knots(name, 20, "initial"), knots(name, 17, "initial"))
+    assert not np.array_equal(knots(name, 20), knots(name, 17))
     assert (
-        record["stopped"]["env"]["box_height"] == pytest.approx(0.225)
+        record["stopped"]["env"]["box_height"] == pytest.approx(0.2375)
         and record["stopped"]["planned"] is None
+        and record["stopped"]["redo_of"] is None
     )
     # 0.25 m: astride the far edge, hind feet on it, front feet on the floor beyond.
-    _assert_astride(laikago, _assert_stages_as_recorded(fitness, name, stages[10:]), (10, 16), 0.15)
+    failed = _assert_stages_as_recorded(fitness, name, stages[10:])
+    _assert_astride(laikago, failed, (10, 16, 18, 19), 0.15)
     assert all(st["check"]["replay"]["success"] for st in stages if st["success"])
 
 
