@@ -897,7 +897,7 @@ def test_the_seed7_run_resumed_with_backtracks_is_as_recorded(laikago):
         and record["stopped"]["planned"] is None
         and record["stopped"]["redo_of"] is None
     )
-    # 0.25 m: astride the far edge, hind feet on it, front feet on the floor beyond.
+    # Each failure from 0.15 m up: astride the box, the torso just past its far edge.
     failed = _assert_stages_as_recorded(fitness, name, stages[10:])
     _assert_astride(laikago, failed, (10, 16, 18, 19), 0.15)
     assert all(st["check"]["replay"]["success"] for st in stages if st["success"])
