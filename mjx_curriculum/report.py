@@ -527,9 +527,9 @@ def summary_table(result: CurriculumResult) -> str:
     inserted, again, seen = [], [], set()
     for s in result.stages:
         if s.planned is None and s.redo_of is None:
-            box = round(float(s.env["box_height"]), 9)
-            (again if box in seen else inserted).append(str(s.index))
-            seen.add(box)
+            env = tuple(sorted(s.env.items()))  # a retry copies its stage's env: equal, not just close
+            (again if env in seen else inserted).append(str(s.index))
+            seen.add(env)
     if inserted:
         lines.append(f"  inserted by a split of a failed step: stage {', '.join(inserted)}")
     if again:
