@@ -7,6 +7,7 @@ import subprocess
 import sys
 import textwrap
 import time
+import types
 from pathlib import Path
 from typing import ClassVar
 
@@ -569,25 +570,30 @@ def test_stopped_result_holds_the_finished_stages_and_the_stage_in_flight(tiny_t
         mc.stopped_result(tiny_task, config, folder, "both")
 
 
-def test_a_resumed_stage_keeps_the_time_it_ran_before(tiny_task, tmp_path):
-    # The first run spends `pause` seconds inside stage 0 (in its progress callback), then stops;
-    # the resumed stage's wall time counts that time too, not only what ran after the resume.
+def test_a_resumed_stage_keeps_the_time_it_ran_before(tiny_task, tmp_path, monkeypatch):
+    # The first run's clock jumps `pause` seconds inside stage 0 (in its progress callback), then
+    # the run stops; the resumed stage's wall time counts that time too, not only what ran after
+    # the resume. A shifted clock, not a sleep, so the check does not hang on the machine's load.
     config = mc.CurriculumConfig(**dict(TINY, heights=(0.0,), generations=6, checkpoint_every=2))
-    pause = 3.0
+    pause = 1000.0
+    shift = [0.0]
+    monkeypatch.setattr(
+        cur, "time", types.SimpleNamespace(perf_counter=lambda: time.perf_counter() + shift[0])
+    )
 
-    def slow_then_stop(p):
+    def jump_then_stop(p):
         if p.generation == 1:
-            time.sleep(pause)
+            shift[0] = pause
         if p.generation == 3:
             mc.request_stop()
 
-    with pytest.raises(KeyboardInterrupt):
-        mc.run_curriculum(tiny_task, config, checkpoint_dir=tmp_path / "c", progress=slow_then_stop)
     t0 = time.perf_counter()
+    with pytest.raises(KeyboardInterrupt):
+        mc.run_curriculum(tiny_task, config, checkpoint_dir=tmp_path / "c", progress=jump_then_stop)
     result = mc.run_curriculum(tiny_task, config, checkpoint_dir=tmp_path / "c")
-    after_resume = time.perf_counter() - t0
-    assert result.stages[0].wall_time >= pause
-    assert result.stages[0].wall_time >= after_resume + pause / 2
+    both_runs = time.perf_counter() - t0
+    # Without the kept time the stage would have run for less than both runs took together.
+    assert pause <= result.stages[0].wall_time <= pause + both_runs
 
 
 def test_request_stop_between_runs_stops_the_next_before_its_first_chunk(tiny_task):
