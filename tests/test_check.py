@@ -977,6 +977,53 @@ def test_the_h200_fast_preset_run_from_flat_ground_is_as_recorded(laikago):
     np.testing.assert_allclose(np.asarray(m.utility), stages[3]["check"]["replay"]["utility"], rtol=0.01)
 
 
+def test_the_h100_fast_preset_run_from_flat_ground_is_as_recorded(laikago):
+    # docs/RESULTS.md, "the fast preset from flat ground on one H100": MJX at population 2048,
+    # seed 1, two device calls on one machine, stopped as the 0.15 m stage began. The 0 and
+    # 0.05 m bests are calm: float64 C MuJoCo here scores them as the run's C replay on the H100's
+    # host did. The 0.10 m best passes here too, but knots 1e-6 rad apart both succeed and fail.
+    _, fitness = _fast_preset_fitness(laikago)
+    name = "laikago_h100_mjx_fast_preset_from_flat_seed1"
+    record = _result_json(f"{name}_metrics.json")
+    assert record["device"].startswith("NVIDIA H100") and record["baseline"] is None and record["stopped"]
+    jsonschema.validate(record, report.METRICS_SCHEMA)
+    run = record["curriculum"]
+    assert (run["backend"], run["population"], run["planned_stages"]) == ("mjx", 2048, 12)
+    config = mc.CurriculumConfig.from_dict(_result_json(f"{name}_config.json")["config"])
+    assert (config.population, config.seed, config.backend) == (2048, 1, "mjx")
+    assert config.fitness_options == fitness.options
+    stages = run["stages"]
+    assert [s["env"]["box_height"] for s in stages] == [0.0, 0.05, 0.1]
+    assert [s["generations"] for s in stages] == [45, 25, 50] and all(s["success"] for s in stages)
+    assert [s["restarts"] for s in stages] == [0, 0, 0]
+    assert all(s["check"]["replay"]["success"] for s in stages)
+    assert sum(s["wall_time_s"] for s in stages) <= run["wall_time_s"]
+    assert run["env_steps"] >= (45 + 25 + 50) * 2048 * 2000
+    stopped = run["stopped"]
+    assert (stopped["stage"], stopped["generation"]) == (3, 0) and stopped["env"]["box_height"] == 0.15
+    for s in stages:
+        curve = _result_knots(f"{name}_knots.npz", f"curriculum_stage{s['index']}_best_per_generation")
+        assert len(curve) == s["generations"]
+    for s in stages:  # J -14.00, -25.05, -21.42 here; -14.03, -25.04, -19.23 there
+        best = _result_knots(f"{name}_knots.npz", f"curriculum_stage{s['index']}_best_knots")
+        m = fitness.metrics(best[None], s["env"]["box_height"])
+        assert bool(m.success[0])
+        tol = 0.01 if s["index"] < 2 else 0.15
+        assert float(m.utility[0]) == pytest.approx(s["check"]["replay"]["utility"], rel=tol)
+    rng = np.random.default_rng(0)
+    best = _result_knots(f"{name}_knots.npz", "curriculum_stage2_best_knots")
+    noise = rng.standard_normal((15, *best.shape)).astype(np.float32)
+    m = fitness.metrics(best + np.float32(1e-6) * noise, 0.1)
+    success = np.asarray(m.success)
+    assert 0 < success.sum() < len(success), success
+    # The 0.15 m stage's start (the best retiming of the 0.10 m jump) scored J -217 on MJX there;
+    # C MuJoCo here lands the same knots beyond the 0.15 m box: the backends part on this motion.
+    start = _result_knots(f"{name}_knots.npz", "curriculum_stopped_best_knots")
+    assert stopped["best_utility"] == stopped["initial_utility"] < -200
+    m = fitness.metrics(start[None], 0.15)
+    assert bool(m.success[0]) and float(m.utility[0]) > -25
+
+
 def test_a_gpu_run_folder_reads_on_this_cpu(tmp_path, laikago):
     # The H200 run's folder, checkpoints and all: the stopped run's result reads here although
     # its arrays were saved on a GPU, and it is the record's.
