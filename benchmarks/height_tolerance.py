@@ -46,7 +46,7 @@ import jax
 import numpy as np
 
 import mjx_curriculum as mc
-from benchmarks.throughput import machine_info
+from benchmarks.throughput import machine_info, write_result
 from experiments.presets import PRESETS, task_preset
 
 _R = "benchmarks/results/"
@@ -62,6 +62,15 @@ DEFAULT_JUMPS = (
     f"{_R}laikago_h200host_native_256_settled_knots.npz:s035@0.35",
     f"{_R}laikago_h100host_native_256_retime_maxcontact0.1_0.40m_knots.npz:curriculum_stage0_best_knots@0.40",
 )
+
+
+def preset_task(task_name: str, preset: str) -> tuple[mc.Task, mc.FitnessOptions, float | None]:
+    """``task_name``'s task with ``preset``'s success test, its fitness options, and the trunk-contact limit, s."""
+    task = mc.tasks.get(task_name)
+    limit = task_preset(preset, task.name).get("max_body_contact")
+    if limit is not None:
+        task = dataclasses.replace(task, max_body_contact=limit)
+    return task, mc.FitnessOptions(**PRESETS[preset].get("fitness", {}).get(task.name, {})), limit
 
 
 def parse_jump(spec: str) -> tuple[str, str, float]:
@@ -84,7 +93,7 @@ def _load(file: str, key: str) -> np.ndarray:
         return np.asarray(z[key], np.float32)
 
 
-def _run_jumps(run: str, min_height: float) -> list[tuple[str, np.ndarray, float, dict]]:
+def run_jumps(run: str, min_height: float) -> list[tuple[str, np.ndarray, float, dict]]:
     """A run record's solved stages on boxes of ``min_height`` m or more: (spec, knots, height, extra)."""
     folder = Path(run)
     if folder.is_dir():
@@ -180,12 +189,7 @@ def main(argv=None) -> int:
         return fail(f"--draws must be >= 1, got {args.draws}")
     if args.preset not in PRESETS:
         return fail(f"unknown preset {args.preset!r}; valid presets: {', '.join(PRESETS)}")
-    task = mc.tasks.get(args.task)
-    limit = task_preset(args.preset, task.name).get("max_body_contact")
-    if limit is not None:
-        task = dataclasses.replace(task, max_body_contact=limit)
-    preset = PRESETS[args.preset]
-    options = mc.FitnessOptions(**preset.get("fitness", {}).get(task.name, {}))
+    task, options, limit = preset_task(args.task, args.preset)
     if not (np.isfinite(args.min_height) and args.min_height >= 0):
         return fail(f"--min-height must be >= 0, got {args.min_height}")
     default = list(DEFAULT_JUMPS) if task.name == "laikago_jump" and not args.run else []
@@ -196,7 +200,7 @@ def main(argv=None) -> int:
         jumps = [(spec, *parse_jump(spec)) for spec in specs]
         loaded = [(spec, _load(file, key), h, {}) for spec, file, key, h in jumps]
         for run in args.run or ():
-            loaded += _run_jumps(run, args.min_height)
+            loaded += run_jumps(run, args.min_height)
     except (ValueError, OSError, KeyError, TypeError) as e:
         return fail(str(e) if not isinstance(e, KeyError) else f"a stage record lacks {e}")
     if not loaded:
@@ -238,9 +242,7 @@ def main(argv=None) -> int:
         "machine": machine_info(),
         "rows": rows,
     }
-    args.out.parent.mkdir(parents=True, exist_ok=True)
-    args.out.write_text(json.dumps(result, indent=1))
-    print(f"wrote {args.out}")
+    write_result(args.out, result)
     return 0
 
 

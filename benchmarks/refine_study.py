@@ -27,6 +27,7 @@ import numpy as np
 
 import mjx_curriculum as mc
 from benchmarks.replay import _load
+from benchmarks.throughput import write_result
 from mjx_curriculum import report
 
 
@@ -139,9 +140,7 @@ def main(argv=None) -> int:
         "mode": args.mode,
         "rows": rows,
     }
-    args.out.parent.mkdir(parents=True, exist_ok=True)
-    args.out.write_text(json.dumps(report.json_safe(result), indent=2))
-    print(f"wrote {args.out}")
+    write_result(args.out, report.json_safe(result), indent=2)
     return 0
 
 

@@ -20,7 +20,6 @@ from __future__ import annotations
 
 import argparse
 import dataclasses
-import json
 import sys
 import time
 from pathlib import Path
@@ -29,6 +28,7 @@ import jax
 import numpy as np
 
 import mjx_curriculum as mc
+from benchmarks.throughput import write_result
 from mjx_curriculum import _native
 
 
@@ -136,9 +136,7 @@ def main(argv=None) -> int:
             f"scored controls mj_step  success {s_row['success']} final {s_row['final_position']} "
             f"max |qpos - native evaluation's| {s_row['max_abs_qpos_difference']:.3g}"
         )
-    args.out.parent.mkdir(parents=True, exist_ok=True)
-    args.out.write_text(json.dumps(result, indent=1))
-    print(f"wrote {args.out}")
+    write_result(args.out, result)
     return 0
 
 

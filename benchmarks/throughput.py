@@ -49,6 +49,13 @@ def machine_info() -> dict:
     }
 
 
+def write_result(out: Path, result: dict, indent: int = 1) -> None:
+    """Write a study's JSON ``result`` to ``out`` (its folder made) and say where."""
+    out.parent.mkdir(parents=True, exist_ok=True)
+    out.write_text(json.dumps(result, indent=indent))
+    print(f"wrote {out}")
+
+
 def peak_memory() -> int | None:
     """The process's device-memory high-water mark so far (it never goes down), bytes."""
     try:

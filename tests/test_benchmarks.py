@@ -4,6 +4,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+import mjx_curriculum as mc
 from benchmarks import throughput, time_to_solve
 
 
@@ -431,3 +432,43 @@ def test_refine_study_tiny(tmp_path):
     assert row["utility_after"] >= row["utility_before"]
     assert refine_study.main(["--knots", f"{knots}:missing", "--height", "0", "--out", str(out)]) == 2
     assert refine_study.main([*args[:-2], "--windows", "0", "--out", str(out)]) == 2
+
+
+def test_end_pose_names_what_touches_the_box_at_the_end(tmp_path, capsys):
+    # The H100 run's 0.05 m jump ends off the box; its 0.10 m jump ends with a hind foot still on
+    # the box (docs/RESULTS.md), a success all the same: the test times only the trunk's contact.
+    from benchmarks import end_pose
+
+    results = Path(__file__).resolve().parents[1] / "benchmarks" / "results"
+    h100 = results / "laikago_h100_mjx_fast_preset_from_flat_seed1"
+    out = tmp_path / "e.json"
+    assert end_pose.main(["--run", str(h100), "--out", str(out)]) == 0
+    result = json.loads(out.read_text())
+    rows = result["rows"]
+    assert [(r["stage"], r["height_m"]) for r in rows] == [(1, 0.05), (2, 0.1)]  # flat ground skipped
+    assert all(r["success_here"] for r in rows)
+    assert rows[0]["touching_box"] == [] and rows[1]["touching_box"] == ["RL_foot"]
+    assert rows[1]["torso_end_m"][0] > 0.9 + 0.4  # the trunk is well past the box's far edge (0.90 m)
+    assert (result["succeed_here"], result["succeed_touching_box"]) == (2, 1)
+    printed = capsys.readouterr().out
+    assert "end: off the box" in printed and "end: RL_foot" in printed
+
+    # The last state's contacts, directly: the home pose on flat ground touches no box; over a
+    # 0.10 m box and raised 9 cm, the same pose's feet press 1 cm into the box's top.
+    task = mc.tasks.get("laikago_jump")
+    home = task.mj_model.key("home").qpos
+    assert end_pose.touching_box(task, mc.EnvParams(box_height=0.0), home) == []
+    qpos = home.copy()
+    qpos[0], qpos[2] = 0.65, qpos[2] + 0.09  # over the box's middle (0.40 to 0.90 m)
+    assert end_pose.touching_box(task, mc.EnvParams(box_height=0.10), qpos) == list(
+        sorted(mc.constants.LAIKAGO_FEET)
+    )
+
+    for bad in (
+        ["--run", str(tmp_path / "missing")],
+        ["--run", str(h100), "--min-height", "0.2"],  # no solved stage that high
+        ["--run", str(h100), "--min-height", "-1"],
+        ["--run", str(h100), "--preset", "nope"],
+    ):
+        assert end_pose.main([*bad, "--out", str(out)]) == 2, bad
+        assert capsys.readouterr().err.startswith("error: ")
