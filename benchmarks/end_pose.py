@@ -9,7 +9,8 @@ and times only the torso's contact with the box: a robot whose trunk reaches
 the goal while its hind feet still stand on a low box passes it. This study
 replays every solved curriculum stage's best (``--run``, repeatable: a run
 folder or a ``benchmarks/results`` stem, read as ``benchmarks.height_tolerance``
-reads them) on its own box under ``--preset``'s utility and success test (native
+reads them; a best that an earlier record holds too, knots and box alike, only
+once) on its own box under ``--preset``'s utility and success test (native
 backend: C MuJoCo in float64), sets the model to the rollout's last state, and
 lists the geoms that touch the box there (``touching_box``: the names of the
 robot's geoms in contact with the obstacle geom). A jump that ends off the box
@@ -55,7 +56,10 @@ def default_runs(task_name: str) -> list[str]:
             record = json.loads(metrics.read_text())
         except json.JSONDecodeError:
             continue
-        if isinstance(record, dict) and (record.get("curriculum") or {}).get("stages"):
+        # A run's metrics, or a checkpoint's progress record with its stages at the top.
+        if isinstance(record, dict) and (
+            (record.get("curriculum") or {}).get("stages") or record.get("stages")
+        ):
             stems.append(stem)
     return stems
 
@@ -112,7 +116,13 @@ def main(argv=None) -> int:
         return fail(f"no solved stage on a box of {args.min_height} m or more in --run {', '.join(runs)}")
     fitnesses = {}
     rows = []
+    seen = set()
     for spec, knots, h, extra in jumps:
+        # One jump, one row: records that share a run's first stages (a resumed run's) hold the same knots.
+        fingerprint = (round(h, 9), knots.tobytes())
+        if fingerprint in seen:
+            continue
+        seen.add(fingerprint)
         if knots.ndim != 2 or knots.shape[1] != task.action_dim:
             return fail(f"{spec}: knots must have shape (N, {task.action_dim}), got {knots.shape}")
         if not 0 <= h <= task.max_box_height:

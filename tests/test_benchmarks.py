@@ -442,8 +442,8 @@ def test_end_pose_names_what_touches_the_box_at_the_end(tmp_path, capsys):
     results = Path(__file__).resolve().parents[1] / "benchmarks" / "results"
     h100 = results / "laikago_h100_mjx_fast_preset_from_flat_seed1"
     out = tmp_path / "e.json"
-    assert end_pose.main(["--run", str(h100), "--out", str(out)]) == 0
-    result = json.loads(out.read_text())
+    assert end_pose.main(["--run", str(h100), "--run", str(h100), "--out", str(out)]) == 0
+    result = json.loads(out.read_text())  # the second record's bests, the same knots, not again
     rows = result["rows"]
     assert [(r["stage"], r["height_m"]) for r in rows] == [(1, 0.05), (2, 0.1)]  # flat ground skipped
     assert all(r["success_here"] for r in rows)
