@@ -26,20 +26,17 @@ Writes JSON (the machine, the options, one row per solved stage); asserts nothin
 from __future__ import annotations
 
 import argparse
-import copy
 import dataclasses
 import json
 import sys
 from pathlib import Path
 
-import mujoco
 import numpy as np
 
 import mjx_curriculum as mc
 from benchmarks.height_tolerance import preset_task, run_jumps
 from benchmarks.throughput import machine_info, write_result
 from experiments.presets import PRESETS
-from mjx_curriculum import constants as C
 
 _R = "benchmarks/results/"
 
@@ -62,22 +59,6 @@ def default_runs(task_name: str) -> list[str]:
         ):
             stems.append(stem)
     return stems
-
-
-def touching_box(task: mc.Task, env: mc.EnvParams, qpos: np.ndarray) -> list[str]:
-    """Names of the geoms in contact with the box at ``qpos`` ``(nq,)`` on ``env``'s box, sorted."""
-    model = copy.copy(task.mj_model)
-    mc.tasks.apply_env_host(model, env, task)
-    data = mujoco.MjData(model)
-    data.qpos[:] = qpos
-    mujoco.mj_forward(model, data)
-    box = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_GEOM, C.OBSTACLE_GEOM)
-    names = set()
-    for c in data.contact[: data.ncon]:
-        if box in (c.geom1, c.geom2) and c.dist <= 0:
-            other = c.geom2 if c.geom1 == box else c.geom1
-            names.add(mujoco.mj_id2name(model, mujoco.mjtObj.mjOBJ_GEOM, other))
-    return sorted(names)
 
 
 def main(argv=None) -> int:
@@ -133,7 +114,7 @@ def main(argv=None) -> int:
         env = mc.EnvParams(box_height=h)
         m = fitnesses[n].metrics(knots[None], env, trajectory=True, stride=task.num_steps)
         final = np.asarray(m.trajectory[0])[-1]
-        touching = touching_box(task, env, final)
+        touching = mc.check.touching_box(task, env, final)
         row = {
             "jump": spec,
             "run": extra["run"],

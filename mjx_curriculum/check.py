@@ -18,6 +18,11 @@ the measurement that each stage's best (and the baseline's) gets when
 
 Both use the run's utility options and the task's success test.
 
+:func:`touching_box` names the robot's geoms in contact with the box in one
+state; the replay reports it for the rollout's last state
+(``touching_box_at_end``): the success test times only the torso's contact, so
+a jump that ends with a foot still on a low box passes it (docs/RESULTS.md).
+
 :func:`replay_controls` is the replay for a viewer: the controls one
 evaluation applied (``Fitness.metrics(..., trajectory=True).controls``) stepped
 again through a plain float64 ``mj_step`` loop. For a native-backend
@@ -34,6 +39,7 @@ search can only widen a jump whose neighbours succeed too.
 
 from __future__ import annotations
 
+import copy
 import dataclasses
 import functools
 import time
@@ -41,13 +47,16 @@ from typing import Any
 
 import jax
 import jax.numpy as jnp
+import mujoco
 import numpy as np
 
 from mjx_curriculum import _native, robust
+from mjx_curriculum import constants as C
 from mjx_curriculum import fitness as fitness_lib
+from mjx_curriculum import tasks as tasks_lib
 from mjx_curriculum.tasks import EnvParams, Task
 
-__all__ = ["CheckConfig", "height_sweep", "make_check", "replay_controls"]
+__all__ = ["CheckConfig", "height_sweep", "make_check", "replay_controls", "touching_box"]
 
 # Keeps the check's draws apart from the search's (seed-derived) episode keys.
 _KEY_SALT = 0x636865
@@ -151,6 +160,9 @@ def make_check(
                 "end_speed": float(m.end_speed[0]),
                 "body_contact_time_s": float(m.body_contact_time[0]),
                 "diverged": bool(m.diverged[0]),
+                "touching_box_at_end": None
+                if bool(m.diverged[0])
+                else touching_box(task, env, np.asarray(m.final_qpos[0], np.float64)),
             }
         if perturbed is not None:
             em = perturbed(knots, env, config.key(stage))
@@ -171,6 +183,33 @@ def make_check(
         return out
 
     return check
+
+
+def touching_box(task: Task, env: EnvParams | float, qpos: Any) -> list[str]:
+    """Names of the geoms in contact with the box in state ``qpos`` ``(nq,)``, sorted.
+
+    Host-side, in C MuJoCo: the model on ``env``'s box (m, or an ``EnvParams``)
+    set to ``qpos`` and its contacts found (``mj_forward``); a geom counts when
+    it penetrates the box or just meets it (contact distance <= 0). An empty
+    list: nothing touches the box.
+    """
+    q = np.asarray(qpos, np.float64)
+    if q.shape != (task.mj_model.nq,) or not np.all(np.isfinite(q)):
+        raise ValueError(f"qpos must be finite with shape ({task.mj_model.nq},), got {q.shape}")
+    env = EnvParams.of(env)
+    task.check_env(env)
+    model = copy.copy(task.mj_model)
+    tasks_lib.apply_env_host(model, env, task)
+    data = mujoco.MjData(model)
+    data.qpos[:] = q
+    mujoco.mj_forward(model, data)
+    box = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_GEOM, C.OBSTACLE_GEOM)
+    names = set()
+    for c in data.contact[: data.ncon]:
+        if box in (c.geom1, c.geom2) and c.dist <= 0:
+            other = c.geom2 if c.geom1 == box else c.geom1
+            names.add(mujoco.mj_id2name(model, mujoco.mjtObj.mjOBJ_GEOM, other))
+    return sorted(names)
 
 
 def replay_controls(task: Task, controls: Any, env: EnvParams | float = 0.0) -> np.ndarray:

@@ -132,6 +132,7 @@ _STAGE = {
                         "end_speed": {"type": ["number", "null"], "minimum": 0},
                         "body_contact_time_s": {"type": ["number", "null"], "minimum": 0},
                         "diverged": {"type": "boolean"},
+                        "touching_box_at_end": {"type": ["array", "null"], "items": {"type": "string"}},
                     },
                 },
                 "perturbed": {

@@ -457,10 +457,10 @@ def test_end_pose_names_what_touches_the_box_at_the_end(tmp_path, capsys):
     # 0.10 m box and raised 9 cm, the same pose's feet press 1 cm into the box's top.
     task = mc.tasks.get("laikago_jump")
     home = task.mj_model.key("home").qpos
-    assert end_pose.touching_box(task, mc.EnvParams(box_height=0.0), home) == []
+    assert mc.check.touching_box(task, mc.EnvParams(box_height=0.0), home) == []
     qpos = home.copy()
     qpos[0], qpos[2] = 0.65, qpos[2] + 0.09  # over the box's middle (0.40 to 0.90 m)
-    assert end_pose.touching_box(task, mc.EnvParams(box_height=0.10), qpos) == list(
+    assert mc.check.touching_box(task, mc.EnvParams(box_height=0.10), qpos) == list(
         sorted(mc.constants.LAIKAGO_FEET)
     )
 

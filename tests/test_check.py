@@ -1024,6 +1024,30 @@ def test_the_h100_fast_preset_run_from_flat_ground_is_as_recorded(laikago):
     assert bool(m.success[0]) and float(m.utility[0]) > -25
 
 
+def test_the_replay_names_what_touches_the_box_at_the_end(laikago):
+    # The H100 run's 0.05 m jump ends off the box; its 0.10 m jump, a success, ends with the left
+    # hind foot on the box top (docs/RESULTS.md, "where the solved jumps end").
+    task, fitness = _fast_preset_fitness(laikago)
+    name = "laikago_h100_mjx_fast_preset_from_flat_seed1"
+    check = mc.make_check(task, 20, "native", fitness.options, mc.CheckConfig(episodes=0))
+    ends = []
+    for index, height in ((1, 0.05), (2, 0.1)):
+        best = _result_knots(f"{name}_knots.npz", f"curriculum_stage{index}_best_knots")
+        replay = check(best, mc.EnvParams(box_height=height), index)["replay"]
+        assert replay["success"]
+        ends.append(replay["touching_box_at_end"])
+    assert ends == [[], ["RL_foot"]]
+    # Standing in the home pose on the floor in front of the box, nothing touches it; with the
+    # trunk sunk into the box's top (its centre at the top, over the box's middle), the trunk does.
+    home = np.asarray(task.mj_model.key("home").qpos)
+    assert mc.check.touching_box(task, 0.2, home) == []
+    sunk = home.copy()
+    sunk[0], sunk[2] = 0.65, 0.40
+    assert "trunk_collision" in mc.check.touching_box(task, 0.4, sunk)
+    with pytest.raises(ValueError, match="qpos"):
+        mc.check.touching_box(task, 0.2, home[:-1])
+
+
 def test_a_gpu_run_folder_reads_on_this_cpu(tmp_path, laikago):
     # The H200 run's folder, checkpoints and all: the stopped run's result reads here although
     # its arrays were saved on a GPU, and it is the record's.
