@@ -886,21 +886,25 @@ def test_the_seed7_run_resumed_with_backtracks_is_as_recorded(laikago):
     assert [cur._started_from(results, i) for i in range(11, 16)] == [2, 11, 12, 13, 14]
     # Then 0.25 m failed, astride the box; its split's 0.225 m step was solved, 0.25 m failed again
     # from it and so did the 0.2375 m step split below; the third backtrack redid 0.225 m from
-    # stage 17's start and solved it, and the run was stopped in the 0.2375 m retry.
-    np.testing.assert_allclose(heights[16:21], [0.25, 0.225, 0.25, 0.2375, 0.225])
-    assert [s["success"] for s in stages[16:21]] == [False, True, False, False, True]
-    assert [s["redo_of"] for s in stages[16:21]] == [None, None, None, None, 17] and len(stages) == 21
-    np.testing.assert_array_equal(knots(name, 20, "initial"), knots(name, 17, "initial"))
-    assert not np.array_equal(knots(name, 20), knots(name, 17))
-    assert (
-        record["stopped"]["env"]["box_height"] == pytest.approx(0.2375)
-        and record["stopped"]["planned"] is None
-        and record["stopped"]["redo_of"] is None
-    )
-    # Each failure from 0.15 m up: astride the box, the torso just past its far edge.
+    # stage 17's start and solved it; the 0.2375 m retry failed from that jump, and the fourth and
+    # last backtrack redid 0.225 m from the same start and failed: the run ended there.
+    np.testing.assert_allclose(heights[16:], [0.25, 0.225, 0.25, 0.2375, 0.225, 0.2375, 0.225])
+    assert [s["success"] for s in stages[16:]] == [False, True, False, False, True, False, False]
+    assert [s["redo_of"] for s in stages[16:]] == [None, None, None, None, 17, None, 17]
+    for redo in (20, 22):
+        np.testing.assert_array_equal(knots(name, redo, "initial"), knots(name, 17, "initial"))
+        assert not np.array_equal(knots(name, redo), knots(name, 17))
+    assert record["stopped"] is None and not record["solved"] and len(stages) == 23
+    # Each failure from 0.15 m up but the last: astride the box, the torso just past its far edge.
     failed = _assert_stages_as_recorded(fitness, name, stages[10:])
-    _assert_astride(laikago, failed, (10, 16, 18, 19), 0.15)
+    _assert_astride(laikago, failed, (10, 16, 18, 19, 21), 0.15)
     assert all(st["check"]["replay"]["success"] for st in stages if st["success"])
+    # The last: over the box and at the goal (0.08 m), but still moving at the end, 0.514 m/s
+    # against the settle test's 0.5; its failed best's retimings did no better.
+    last = stages[22]
+    assert last["goal_distance"] < 0.1 and last["body_contact_time_s"] == 0.0
+    assert laikago.settle_speed < last["end_speed"] < laikago.settle_speed + 0.02
+    assert not last["final_retime"]["success"] and last["final_retime"]["shift"] is None
 
 
 def _arrays(name, index):
