@@ -2,7 +2,7 @@
 
     python -m benchmarks.end_pose                              # every Laikago record in benchmarks/results
     python -m benchmarks.end_pose --run runs/x --out end_pose.json
-    python -m benchmarks.end_pose --task half_cheetah_jump --run benchmarks/results/cheetah_h200_fast_preset
+    python -m benchmarks.end_pose --task half_cheetah_jump --run benchmarks/results/cheetah_h100_fast_preset
 
 The success test asks the torso to settle upright at the goal beyond the box,
 and times only the torso's contact with the box: a robot whose trunk reaches
@@ -12,9 +12,10 @@ folder or a ``benchmarks/results`` stem, read as ``benchmarks.height_tolerance``
 reads them; a best that an earlier record holds too, knots and box alike, only
 once) on its own box under ``--preset``'s utility and success test (native
 backend: C MuJoCo in float64), sets the model to the rollout's last state, and
-lists the geoms that touch the box there (``touching_box``: the names of the
-robot's geoms in contact with the obstacle geom). A jump that ends off the box
-has none. Boxes below ``--min-height`` (default 0.01 m: flat ground's sunk slab)
+lists the geoms that touch the box there (``touching_box``, from
+``mjx_curriculum.check.touching_box``: the names of the robot's geoms in
+contact with the obstacle geom; null for a rollout that diverged). A jump that
+ends off the box has none. Boxes below ``--min-height`` (default 0.01 m: flat ground's sunk slab)
 are skipped.
 
 The replay is C MuJoCo's, so a stage found on MJX may score differently here
@@ -41,11 +42,11 @@ from experiments.presets import PRESETS
 _R = "benchmarks/results/"
 
 
-def default_runs(task_name: str) -> list[str]:
-    """The ``benchmarks/results`` stems of ``task_name``'s curriculum records (metrics and knots both there)."""
+def default_runs(task_name: str, folder: str | Path) -> list[str]:
+    """The stems in ``folder`` of ``task_name``'s curriculum records (metrics and knots both there)."""
     prefix = {"laikago_jump": "laikago", "half_cheetah_jump": "cheetah"}[task_name]
     stems = []
-    for metrics in sorted(Path(_R).glob(f"{prefix}*_metrics.json")):
+    for metrics in sorted(Path(folder).glob(f"{prefix}*_metrics.json")):
         stem = str(metrics)[: -len("_metrics.json")]
         if not Path(f"{stem}_knots.npz").is_file():
             continue
@@ -84,15 +85,19 @@ def main(argv=None) -> int:
     if args.preset not in PRESETS:
         return fail(f"unknown preset {args.preset!r}; valid presets: {', '.join(PRESETS)}")
     task, options, limit = preset_task(args.task, args.preset)
-    runs = args.run or default_runs(task.name)
+    runs = args.run or default_runs(task.name, _R)
     if not runs:
         return fail(f"no curriculum records of {task.name} in {_R}: pass --run RUN")
-    try:
-        jumps = [j for run in runs for j in run_jumps(run, args.min_height)]
-    except (ValueError, OSError, TypeError) as e:
-        return fail(str(e))
-    except KeyError as e:
-        return fail(f"a stage record lacks {e}")
+    jumps = []
+    for run in runs:
+        try:
+            jumps += run_jumps(run, args.min_height)
+        except (ValueError, OSError, TypeError, KeyError) as e:
+            message = str(e) if not isinstance(e, KeyError) else f"a stage record lacks {e}"
+            if args.run:
+                return fail(message)
+            # A default record in another layout (an older run's arrays) is passed over, and said so.
+            print(f"skipped {run}: {message}", file=sys.stderr)
     if not jumps:
         return fail(f"no solved stage on a box of {args.min_height} m or more in --run {', '.join(runs)}")
     fitnesses = {}
@@ -112,9 +117,9 @@ def main(argv=None) -> int:
         if n not in fitnesses:
             fitnesses[n] = mc.make_fitness(task, n, "native", options=options)
         env = mc.EnvParams(box_height=h)
-        m = fitnesses[n].metrics(knots[None], env, trajectory=True, stride=task.num_steps)
-        final = np.asarray(m.trajectory[0])[-1]
-        touching = mc.check.touching_box(task, env, final)
+        m = fitnesses[n].metrics(knots[None], env)
+        final = np.asarray(m.final_qpos[0])
+        touching = None if bool(m.diverged[0]) else mc.check.touching_box(task, env, final)
         row = {
             "jump": spec,
             "run": extra["run"],
@@ -127,7 +132,7 @@ def main(argv=None) -> int:
             "touching_box": touching,
         }
         rows.append(row)
-        where = ", ".join(touching) if touching else "off the box"
+        where = "diverged" if touching is None else ", ".join(touching) or "off the box"
         print(f"{h:6.4f} m  success here {row['success_here']!s:5}  end: {where}  {spec}", flush=True)
     off = [r for r in rows if r["success_here"] and not r["touching_box"]]
     on = [r for r in rows if r["success_here"] and r["touching_box"]]

@@ -434,7 +434,7 @@ def test_refine_study_tiny(tmp_path):
     assert refine_study.main([*args[:-2], "--windows", "0", "--out", str(out)]) == 2
 
 
-def test_end_pose_names_what_touches_the_box_at_the_end(tmp_path, capsys):
+def test_end_pose_names_what_touches_the_box_at_the_end(tmp_path, capsys, monkeypatch):
     # The H100 run's 0.05 m jump ends off the box; its 0.10 m jump ends with a hind foot still on
     # the box (docs/RESULTS.md), a success all the same: the test times only the trunk's contact.
     from benchmarks import end_pose
@@ -463,6 +463,19 @@ def test_end_pose_names_what_touches_the_box_at_the_end(tmp_path, capsys):
     assert mc.check.touching_box(task, mc.EnvParams(box_height=0.10), qpos) == list(
         sorted(mc.constants.LAIKAGO_FEET)
     )
+
+    # Without --run, the records in benchmarks/results: one in an older layout is passed over.
+    records = tmp_path / "records"
+    records.mkdir()
+    for suffix in ("_metrics.json", "_knots.npz"):
+        (records / f"laikago_a{suffix}").write_bytes(Path(f"{h100}{suffix}").read_bytes())
+    solved = {"env": {"box_height": 0.1}, "success": True, "generations": 3}
+    (records / "laikago_b_metrics.json").write_text(json.dumps({"stages": [solved]}))
+    np.savez(records / "laikago_b_knots.npz", stage0=np.zeros((20, 6)))  # not curriculum_stage0_...
+    monkeypatch.setattr(end_pose, "_R", str(records))
+    assert end_pose.main(["--out", str(out)]) == 0
+    assert [r["run"] for r in json.loads(out.read_text())["rows"]] == [str(records / "laikago_a")] * 2
+    assert "skipped " + str(records / "laikago_b") in capsys.readouterr().err
 
     for bad in (
         ["--run", str(tmp_path / "missing")],
