@@ -113,6 +113,12 @@ def build_parser(task_name: str, description: str) -> argparse.ArgumentParser:
         "asks for a jump, not a crawl over it (paper preset 0)",
     )
     p.add_argument(
+        "--end-box-penalty",
+        type=float,
+        help="subtracted from the utility per metre that the robot ends closer to the box than 0.05 m: "
+        "tells the search what --end-off-box tests (default 0)",
+    )
+    p.add_argument(
         "--episodes",
         type=int,
         help="R: score each member over R perturbed episodes (default 1, the nominal one; "
@@ -293,6 +299,12 @@ def build_parser(task_name: str, description: str) -> argparse.ArgumentParser:
         help="the success test also asks that the torso (not the legs) touch the box for at most this "
         "many seconds in all; e.g. 0.1 tells a jump from a crawl over the box (default: not tested, "
         "except the Laikago's fast preset: 0.1; inf turns it off)",
+    )
+    p.add_argument(
+        "--end-off-box",
+        action="store_true",
+        help="the success test also asks that no part of the robot touch the box in the last state: "
+        "all four feet off it, not stretched from its top to the floor beyond (default: not tested)",
     )
     p.add_argument("--duration", type=float, help=argparse.SUPPRESS)  # tests only: shorter episodes
     p.add_argument("--out", type=Path, help="run folder (default runs/<task>-<timestamp>/)")

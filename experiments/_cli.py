@@ -51,7 +51,7 @@ def resolve_task(args, task):
     """The task with the flags' (or the preset's) episode length and success-test contact limit.
 
     Sets ``args.max_body_contact`` to the value used (``None``: not tested), which the run folder
-    records. A resumed run takes the limit from its folder instead.
+    records, as it does ``--end-off-box``. A resumed run takes both from its folder instead.
     """
     if args.duration is not None:
         task = dataclasses.replace(task, duration=args.duration)
@@ -64,6 +64,8 @@ def resolve_task(args, task):
             task = dataclasses.replace(task, max_body_contact=args.max_body_contact)
         except ValueError as e:
             _fail(str(e))
+    if args.end_off_box:
+        task = dataclasses.replace(task, end_off_box=True)
     return task
 
 
@@ -195,6 +197,7 @@ def _fitness_options(args, mc, defaults):
         "tilt_penalty": args.tilt_penalty,
         "speed_penalty": args.speed_penalty,
         "contact_penalty": args.contact_penalty,
+        "end_box_penalty": args.end_box_penalty,
         "episodes": args.episodes,
         "height_noise": args.height_noise,
         "friction_noise": args.friction_noise,
@@ -422,6 +425,7 @@ def main(task_name: str, description: str, argv=None) -> int:
         saved = json.loads((out / "config.json").read_text())
         if saved.get("max_body_contact") is not None:
             task = dataclasses.replace(task, max_body_contact=saved["max_body_contact"])
+        task = dataclasses.replace(task, end_off_box=bool(saved.get("end_off_box", False)))
         config = mc.CurriculumConfig.from_dict(saved["config"])
         if args.backtrack is not None and args.backtrack != config.backtrack:
             # The one setting a resume may change: it acts only where the run would end.
@@ -453,6 +457,7 @@ def main(task_name: str, description: str, argv=None) -> int:
             "device": jax.devices()[0].device_kind,
             "duration": task.duration,
             "max_body_contact": args.max_body_contact,
+            "end_off_box": task.end_off_box,
             "initial_knots": None if initial is None else np.asarray(initial).tolist(),
         }
         (out / "config.json").write_text(json.dumps(saved, indent=2))
@@ -460,6 +465,8 @@ def main(task_name: str, description: str, argv=None) -> int:
     print(f"task {task.name}: T = {task.duration} s, {task.num_steps} control steps of {task.control_dt} s")
     if np.isfinite(task.max_body_contact):
         print(f"success test: the torso may touch the box for at most {task.max_body_contact} s")
+    if task.end_off_box:
+        print("success test: no part of the robot may touch the box in the last state")
     impl = f" ({config.fitness_options.mjx_impl})" if config.backend == "mjx" else ""
     print(f"backend {config.backend}{impl} on {jax.devices()[0].device_kind}; preset {saved['preset']}")
     print(f"stages {len(config.resolved_heights(task))} heights {list(config.resolved_heights(task))}")
@@ -470,7 +477,7 @@ def main(task_name: str, description: str, argv=None) -> int:
     fo = config.fitness_options
     print(
         f"utility weights: position {fo.position_weight}, orientation {fo.orientation_weight}, "
-        f"joints {fo.joint_weight}, final state +{fo.final_weight}, settle window +{fo.settle_weight}, tilt penalty {fo.tilt_penalty}, speed penalty {fo.speed_penalty}, contact penalty {fo.contact_penalty}; states sampled at {fo.sample}; sigma_max {config.sigma_max}; "
+        f"joints {fo.joint_weight}, final state +{fo.final_weight}, settle window +{fo.settle_weight}, tilt penalty {fo.tilt_penalty}, speed penalty {fo.speed_penalty}, contact penalty {fo.contact_penalty}, end box penalty {fo.end_box_penalty}; states sampled at {fo.sample}; sigma_max {config.sigma_max}; "
         f"stop when solved {config.stop_when_solved}"
         + ("; success gated on the C replay" if config.replay_gate and config.backend == "mjx" else "")
         + f"; restart after {config.restart_patience} "

@@ -134,7 +134,7 @@ def _run(
         searched["fitness_options"] = {
             k: v
             for k, v in searched["fitness_options"].items()
-            if not (k in ("speed_penalty", "contact_penalty") and v == 0)
+            if not (k in ("speed_penalty", "contact_penalty", "end_box_penalty") and v == 0)
             and not (k == "mjx_impl" and v == "jax")
         }
         checkpointer = ckpt_lib.Checkpointer(Path(checkpoint_dir), ckpt_lib.fingerprint(searched))
@@ -625,6 +625,8 @@ def _config_dict(task: Task, config: CurriculumConfig, run: str, start_knots: An
     d = dict(config.to_dict(), run=run, task=task.name)
     if math.isfinite(task.max_body_contact):  # part of the success test, which ends stages early
         d["max_body_contact"] = task.max_body_contact
+    if task.end_off_box:  # part of the success test too
+        d["end_off_box"] = True
     if start_knots is not None:  # part of the fingerprint: a resume must start from the same knots
         d["initial_knots"] = np.asarray(start_knots).tolist()
     return d

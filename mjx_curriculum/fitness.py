@@ -38,6 +38,7 @@ from mjx_curriculum.tasks import EnvParams, Task
 __all__ = [
     "COST_CAP",
     "DIVERGED_UTILITY",
+    "END_BOX_MARGIN",
     "EpisodeMetrics",
     "Fitness",
     "FitnessOptions",
@@ -48,6 +49,9 @@ __all__ = [
 
 COST_CAP = 1.0e4
 DIVERGED_UTILITY = -1.0e10
+# FitnessOptions.end_box_penalty charges for ending closer to the box than this, m: a clear margin
+# that a foot just above the box's top (which the test counts as touching within 1 mm) still pays for.
+END_BOX_MARGIN = 0.05
 
 
 class Metrics(NamedTuple):
@@ -58,7 +62,10 @@ class Metrics(NamedTuple):
     ``end_speed`` the largest torso speed over the end window
     (``task.settle_time``), m/s; ``body_contact_time`` how long the torso
     body's geoms (``task.body_geoms``) touched the box, s (control steps within
-    ``tasks.BODY_CONTACT_GAP`` of it: ``Task.body_box_gap``);
+    ``tasks.BODY_CONTACT_GAP`` of it: ``Task.body_box_gap``); ``end_box_gap``
+    the final state's smallest gap between the box and any part of the robot,
+    m (``Task.robot_box_gap``: infinite on flat ground and for a diverged
+    rollout; the success test uses it with ``task.end_off_box``);
     ``trajectory`` is ``(pop, frames, nq)`` qpos when requested, else ``None``;
     ``controls``, with it, ``(pop, steps, nu)`` the actuator controls the rollout
     applied at each control step (rad for the position servos; a member with
@@ -81,6 +88,7 @@ class Metrics(NamedTuple):
     body_contact_time: jax.Array
     trajectory: jax.Array | None = None
     controls: jax.Array | None = None
+    end_box_gap: jax.Array | None = None
 
 
 class EpisodeMetrics(NamedTuple):
@@ -218,7 +226,7 @@ class Fitness:
             raise ValueError(f"stride must be an integer >= 1, got {stride!r}")
         ctrl, bad_knots, mesh, pop = self._controls(knots)
         acc, final_qpos, traj = self._rollout(ctrl, env, trajectory, stride)
-        metrics = self._finish(acc._replace(bad=acc.bad | bad_knots), final_qpos, traj)
+        metrics = self._finish(acc._replace(bad=acc.bad | bad_knots), final_qpos, traj, env.box_height)
         if trajectory:
             metrics = metrics._replace(controls=ctrl)
         if mesh is not None:
@@ -247,7 +255,7 @@ class Fitness:
 
         def episode(e: EnvParams) -> Metrics:
             acc, final_qpos, _ = self._rollout(ctrl, e, False, 1)
-            return self._finish(acc._replace(bad=acc.bad | bad_knots), final_qpos, None)
+            return self._finish(acc._replace(bad=acc.bad | bad_knots), final_qpos, None, e.box_height)
 
         if self.backend == "mjx":
             per = jax.vmap(episode)(run_envs)
@@ -486,19 +494,24 @@ class Fitness:
         )
         return jnp.concatenate([qpos0, traj], axis=1)[:, ::stride]
 
-    def _finish(self, acc: _Acc, final_qpos: jax.Array, traj) -> Metrics:
+    def _finish(self, acc: _Acc, final_qpos: jax.Array, traj, box_height: jax.Array) -> Metrics:
         task = self.task
         diverged = acc.bad
         over = jnp.maximum(np.cos(task.max_tilt) - acc.min_up, 0.0)
         too_fast = jnp.maximum(acc.end_speed - task.settle_speed, 0.0)
         contact_time = acc.body_contact.astype(jnp.float32) * task.control_dt
+        safe_qpos = jnp.where(jnp.isfinite(final_qpos), final_qpos, 0.0)
+        end_gap = jnp.where(
+            diverged, jnp.inf, task.robot_box_gap(jax.lax.stop_gradient(safe_qpos), box_height)
+        )
         penalties = (
             self.options.tilt_penalty * over
             + self.options.speed_penalty * too_fast
             + self.options.contact_penalty * contact_time
         )
+        if self.options.end_box_penalty > 0:  # a Python branch: without it the utility is as before
+            penalties = penalties + self.options.end_box_penalty * jnp.maximum(END_BOX_MARGIN - end_gap, 0.0)
         utility = jnp.where(diverged, DIVERGED_UTILITY, -acc.cost - penalties)
-        safe_qpos = jnp.where(jnp.isfinite(final_qpos), final_qpos, 0.0)
         position = task.torso_position(safe_qpos)
         distance = jnp.linalg.norm(position - jnp.asarray(task.goal_position, jnp.float32), axis=-1)
         return Metrics(
@@ -506,7 +519,9 @@ class Fitness:
             final_position=position,
             goal_distance=jnp.where(diverged, jnp.inf, distance),
             uprightness=task.uprightness(safe_qpos),
-            success=task.is_success(safe_qpos, acc.min_up, acc.end_speed, acc.window_ok, contact_time)
+            success=task.is_success(
+                safe_qpos, acc.min_up, acc.end_speed, acc.window_ok, contact_time, end_gap
+            )
             & ~diverged,
             max_height=acc.max_height,
             max_speed=acc.max_speed,
@@ -516,6 +531,7 @@ class Fitness:
             end_speed=acc.end_speed,
             body_contact_time=contact_time,
             trajectory=traj,
+            end_box_gap=end_gap,
         )
 
 

@@ -55,6 +55,12 @@ class FitnessOptions:
         cheetah's torso and head) touch the box (``Metrics.body_contact_time``).
         Default 0. A jump lands on its feet; lying on the box and sliding off it
         is not one (docs/RESULTS.md). Read without a gradient.
+      end_box_penalty: subtracted from the utility per metre that the robot's
+        nearest part ends closer to the box than ``END_BOX_MARGIN`` (0.05 m) in
+        the final state (``Metrics.end_box_gap``; nothing on flat ground).
+        Default 0. It tells the search what ``task.end_off_box`` tests: a jump
+        that ends stretched from the box top to the floor beyond scores the
+        same as one that ends clear of it otherwise. Read without a gradient.
       max_qvel: a rollout with any |qvel| above this (m/s or rad/s) is diverged.
       iterations: override the model's constraint-solver iterations (both
         backends). ``jax.grad`` through MJX needs ``iterations=1``: MJX's solver
@@ -98,6 +104,7 @@ class FitnessOptions:
     tilt_penalty: float = 0.0
     speed_penalty: float = 0.0
     contact_penalty: float = 0.0
+    end_box_penalty: float = 0.0
     max_qvel: float = 200.0
     iterations: int | None = None
     ls_iterations: int | None = None
@@ -125,6 +132,7 @@ class FitnessOptions:
             "tilt_penalty",
             "speed_penalty",
             "contact_penalty",
+            "end_box_penalty",
         ):
             value = getattr(self, name)
             if not (np.isfinite(value) and value >= 0):

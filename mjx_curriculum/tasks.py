@@ -102,6 +102,10 @@ class Task:
       max_body_contact: the success test also asks that they touch the box for
         at most this long over the episode, s (default infinite: not tested;
         experiments' ``--max-body-contact``).
+      end_off_box: the success test also asks that no part of the robot touch
+        the box in the final state (:meth:`robot_box_gap`): a jump ends with all
+        its feet off the box, not stretched from the box top to the floor beyond
+        it (default off; experiments' ``--end-off-box``).
     """
 
     name: str
@@ -125,8 +129,11 @@ class Task:
     settle_speed: float = 0.5
     body_geoms: tuple[str, ...] = ()
     max_body_contact: float = float("inf")
+    end_off_box: bool = False
 
     def __post_init__(self):
+        if not isinstance(self.end_off_box, bool):
+            raise ValueError(f"end_off_box must be a bool, got {self.end_off_box!r}")
         if not (self.max_body_contact >= 0):  # also refuses NaN
             raise ValueError(f"max_body_contact must be >= 0 s, got {self.max_body_contact}")
         if not (np.isfinite(self.settle_time) and self.settle_time >= 0):
@@ -182,6 +189,30 @@ class Task:
             half = axis.reshape(3, 3)[:, 2] * m.geom_size[g, 1]
             out.append([m.geom_pos[g], half, [m.geom_size[g, 0], 0.0, 0.0]])
         return np.asarray(out, np.float64).reshape(-1, 3, 3)
+
+    @functools.cached_property
+    def _box_colliders(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """The robot's geoms that collide with the box: ids, half-lengths (0 for a sphere) and radii, m."""
+        m = self.mj_model
+        box = self._ids["box"]
+        ids, half, radius = [], [], []
+        for g in range(m.ngeom):
+            collides = (m.geom_contype[g] & m.geom_conaffinity[box]) or (
+                m.geom_conaffinity[g] & m.geom_contype[box]
+            )
+            if g == box or m.geom_bodyid[g] == 0 or not collides:
+                continue
+            kind = int(m.geom_type[g])
+            if kind not in (int(mujoco.mjtGeom.mjGEOM_SPHERE), int(mujoco.mjtGeom.mjGEOM_CAPSULE)):
+                name = mujoco.mj_id2name(m, mujoco.mjtObj.mjOBJ_GEOM, g)
+                raise ValueError(
+                    f"task {self.name!r}: geom {name!r} collides with the box and is not a sphere or "
+                    "a capsule; robot_box_gap measures only those"
+                )
+            ids.append(g)
+            half.append(m.geom_size[g, 1] if kind == int(mujoco.mjtGeom.mjGEOM_CAPSULE) else 0.0)
+            radius.append(m.geom_size[g, 0])
+        return np.asarray(ids, np.int32), np.asarray(half), np.asarray(radius)
 
     # ---- geometry ---------------------------------------------------------------------
     @property
@@ -275,6 +306,7 @@ class Task:
         end_speed: jax.Array | None = None,
         window_at_goal: jax.Array | None = None,
         body_contact_time: jax.Array | None = None,
+        end_box_gap: jax.Array | None = None,
     ) -> jax.Array:
         """The task's test from episode statistics.
 
@@ -287,6 +319,8 @@ class Task:
           window_at_goal: whether every state of the end window passed :meth:`at_goal`.
           body_contact_time: how long the ``body_geoms`` touched the box, s: at
             most ``max_body_contact``.
+          end_box_gap: :meth:`robot_box_gap` of the final state, m: more than
+            ``BODY_CONTACT_GAP`` (tested only with ``end_off_box``).
 
         Statistics left ``None`` are not tested. :meth:`trajectory_success` computes
         them all from a trajectory; the fitness tracks them during the rollout.
@@ -301,6 +335,8 @@ class Task:
         if body_contact_time is not None and np.isfinite(self.max_body_contact):
             # Half a control step of slack: the time is a count of steps times control_dt in float32.
             ok = ok & (body_contact_time <= self.max_body_contact + 0.5 * self.control_dt)
+        if end_box_gap is not None and self.end_off_box:
+            ok = ok & (end_box_gap > BODY_CONTACT_GAP)
         return ok
 
     def body_box_gap(self, qpos: jax.Array, box_height: jax.Array | float) -> jax.Array:
@@ -334,6 +370,41 @@ class Task:
             pos = self.torso_position(qpos)
             x = pos[..., 0, None, None] + c * local[..., 0] + sn * local[..., 2]
             z = pos[..., 1, None, None] - sn * local[..., 0] + c * local[..., 2]
+        return self._segments_box_gap(x, z, caps[:, 2, 0], box_height)
+
+    def robot_box_gap(self, qpos: jax.Array, box_height: jax.Array | float) -> jax.Array:
+        """Smallest gap between the box and any part of the robot that collides with it (m, <= 0 touching): ``(...,)``.
+
+        Every robot geom whose collision filter meets the box's (the Laikago's
+        feet, shanks and trunk; all the cheetah's capsules), placed by the
+        state's forward kinematics (``mjx.kinematics``) and measured in the x-z
+        plane as :meth:`body_box_gap` measures the torso's. Spheres and capsules
+        only. Infinite on a box lower than ``constants.MIN_BOX_THICKNESS``: flat
+        ground, where the slab is level with the floor and standing on it is
+        standing on the floor. tests/test_contact.py checks it against
+        ``mujoco.mj_geomDistance``.
+        """
+        ids, half, radius = self._box_colliders
+        qpos = jnp.asarray(qpos)
+        lead = qpos.shape[:-1]
+        model = self.mjx_model
+        data0 = mjx.make_data(model)
+        dtype = data0.qpos.dtype
+
+        def frames(q):
+            d = mjx.kinematics(model, data0.replace(qpos=q.astype(dtype)))
+            return d.geom_xpos[ids], d.geom_xmat[ids][..., 2]  # centres, axes (G, 3)
+
+        centre, axis = jax.vmap(frames)(qpos.reshape(-1, qpos.shape[-1]))
+        s = jnp.linspace(-1.0, 1.0, 17, dtype=dtype)
+        offset = axis[:, :, None, :] * jnp.asarray(half, dtype)[None, :, None, None] * s[None, None, :, None]
+        points = centre[:, :, None, :] + offset  # (B, G, 17, 3)
+        gap = self._segments_box_gap(points[..., 0], points[..., 2], jnp.asarray(radius, dtype), box_height)
+        box_height = jnp.asarray(box_height, dtype)
+        return jnp.where(box_height >= C.MIN_BOX_THICKNESS, gap, jnp.inf).reshape(lead)
+
+    def _segments_box_gap(self, x: jax.Array, z: jax.Array, radius: jax.Array, box_height) -> jax.Array:
+        """Capsules' gap to the box from samples of their axes ``(..., G, S)`` (x, z; ends first and last): ``(...,)``."""
         dx = jnp.maximum(jnp.maximum(self.box_near_x - x, x - self.box_far_x), 0.0)
         dz = jnp.maximum(jnp.maximum(z - box_height, -z), 0.0)  # the box stands on the floor
         points = jnp.min(jnp.sqrt(dx * dx + dz * dz), axis=-1)  # (..., G)
@@ -346,7 +417,7 @@ class Task:
                 t = ((cx - ax) * ux + (cz - az) * uz) / jnp.maximum(ux * ux + uz * uz, 1e-12)
                 t = jnp.clip(t, 0.0, 1.0)
                 dist = jnp.minimum(dist, jnp.hypot(ax + t * ux - cx, az + t * uz - cz))
-        return jnp.min(dist - caps[:, 2, 0], axis=-1)
+        return jnp.min(dist - radius, axis=-1)
 
     def end_speeds(self, qpos: jax.Array) -> jax.Array:
         """Torso speed between consecutive control-step states ``(..., steps + 1, nq)``: ``(..., steps)``, m/s."""
@@ -356,7 +427,8 @@ class Task:
     def trajectory_success(self, qpos: jax.Array, box_height: jax.Array | float | None = None) -> jax.Array:
         """The full test on a trajectory of every control-step state ``(..., num_steps + 1, nq)``.
 
-        ``box_height`` (m) is needed only when ``max_body_contact`` is finite.
+        ``box_height`` (m) is needed only when ``max_body_contact`` is finite or
+        ``end_off_box`` is on.
         """
         qpos = jnp.asarray(qpos)
         if qpos.shape[-2] != self.num_steps + 1:
@@ -369,6 +441,11 @@ class Task:
                 raise ValueError("box_height is needed to test max_body_contact")
             touching = self.body_box_gap(qpos, box_height) <= BODY_CONTACT_GAP
             contact = jnp.sum(touching, axis=-1) * self.control_dt
+        end_gap = None
+        if self.end_off_box:
+            if box_height is None:
+                raise ValueError("box_height is needed to test end_off_box")
+            end_gap = self.robot_box_gap(qpos[..., -1, :], box_height)
         # The window's states and the one before (the initial state stands in for its own predecessor).
         padded = jnp.concatenate([qpos[..., :1, :], qpos], axis=-2)
         tail = padded[..., -(self.settle_steps + 2) :, :]
@@ -378,6 +455,7 @@ class Task:
             jnp.max(self.end_speeds(tail), axis=-1),
             jnp.all(self.at_goal(tail[..., 1:, :]), axis=-1),
             contact,
+            end_gap,
         )
 
     # ---- actions -------------------------------------------------------------------------

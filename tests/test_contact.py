@@ -53,6 +53,43 @@ def test_gap_matches_mujoco_geom_distance(name):
     assert np.mean((gap[shallow] <= 1e-3) == (ref[shallow] <= 1e-3)) > 0.97
 
 
+@pytest.mark.parametrize("name", ["laikago_jump", "half_cheetah_jump"])
+def test_robot_gap_matches_mujoco_geom_distance(name):
+    # Every robot geom that collides with the box, legs and feet in any pose (joints moved too).
+    task, h = mc.tasks.get(name), 0.3
+    m = copy.deepcopy(task.mj_model)
+    tasks_lib.apply_env_host(m, mc.EnvParams(box_height=h), task)
+    d = mujoco.MjData(m)
+    box = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_GEOM, "obstacle")
+    geoms = [int(g) for g in task._box_colliders[0]]
+    names = {mujoco.mj_id2name(m, mujoco.mjtObj.mjOBJ_GEOM, g) for g in geoms}
+    if name == "laikago_jump":
+        assert names == {"trunk_collision"} | {
+            f"{leg}_{p}" for leg in ("FR", "FL", "RR", "RL") for p in ("foot", "shank")
+        }
+    else:
+        assert len(names) == 8
+    rng = np.random.default_rng(1)
+    qs = _random_poses(task, h, rng, 300)
+    qs[:, 7 if task.body == "free" else 3 :] += rng.uniform(-0.6, 0.6, (len(qs), len(task.joint_names)))
+    # Lower, so that the legs meet the box as often as the torso.
+    qs[:, 2 if task.body == "free" else 1] += 0.2
+    ref = []
+    for q in qs:
+        d.qpos[:] = q
+        mujoco.mj_forward(m, d)
+        ref.append(min(mujoco.mj_geomDistance(m, d, g, box, 10.0, None) for g in geoms))
+    ref = np.asarray(ref)
+    gap = np.asarray(jax.jit(task.robot_box_gap)(jnp.asarray(qs, jnp.float32), h))
+    apart = (ref > 1e-3) & (gap > 1e-3)
+    assert apart.sum() > 60 and (ref <= 0).sum() > 60
+    np.testing.assert_allclose(gap[apart], ref[apart], atol=2e-5)
+    shallow = ref > -0.02
+    assert np.mean((gap[shallow] <= 1e-3) == (ref[shallow] <= 1e-3)) > 0.97
+    # Flat ground: the sunk slab is level with the floor, and standing on it is no touch.
+    assert np.all(np.isinf(np.asarray(task.robot_box_gap(jnp.asarray(qs[:4], jnp.float32), 0.0))))
+
+
 def test_body_geoms_are_checked(laikago):
     with pytest.raises(ValueError, match="no geom"):
         dataclasses.replace(laikago, body_geoms=("tail",)).body_box_gap(jnp.zeros(19), 0.1)
@@ -62,6 +99,8 @@ def test_body_geoms_are_checked(laikago):
         with pytest.raises(ValueError, match="max_body_contact"):
             dataclasses.replace(laikago, max_body_contact=bad)
     assert np.isinf(np.asarray(dataclasses.replace(laikago, body_geoms=()).body_box_gap(jnp.zeros(19), 0.1)))
+    with pytest.raises(ValueError, match="end_off_box must be a bool"):
+        dataclasses.replace(laikago, end_off_box=1)
 
 
 @pytest.fixture(scope="module")

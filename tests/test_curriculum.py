@@ -741,8 +741,10 @@ def test_fingerprint_leaves_out_options_at_their_old_defaults(tmp_path, tiny_tas
     monkeypatch.setattr(mc.checkpoint, "fingerprint", lambda d: seen.append(d) or real(d))
     config = mc.CurriculumConfig(**dict(TINY, heights=(0.0,), generations=1))
     mc.run_curriculum(tiny_task, config, checkpoint_dir=tmp_path / "a")
-    assert not {"mjx_impl", "speed_penalty", "contact_penalty"} & set(seen[-1]["fitness_options"])
+    old = {"mjx_impl", "speed_penalty", "contact_penalty", "end_box_penalty"}
+    assert not old & set(seen[-1]["fitness_options"])
     assert not {"retime", "split_failed", "split_min_step", "polish_failed", "replay_gate"} & set(seen[-1])
+    assert "end_off_box" not in seen[-1]  # a task's test at its old default
     # Not hashed at any value: it acts only where a run would end, so a resume may raise it.
     mc.run_curriculum(tiny_task, dataclasses.replace(config, backtrack=2), checkpoint_dir=tmp_path / "c")
     assert "backtrack" not in seen[-1]

@@ -359,6 +359,19 @@ def test_fast_preset_laikago_contact_limit_reaches_the_run(tmp_path, flags, limi
     assert rc == 0
     saved = json.loads((out / "config.json").read_text())
     assert saved["max_body_contact"] == limit
+    assert saved["end_off_box"] is False
+
+
+def test_end_off_box_reaches_the_run_and_its_resume(tmp_path, capsys):
+    out = tmp_path / "run"
+    flags = ["--backend", "native", "--population", "4", "--generations", "2", "--stages", "1"]
+    flags += ["--duration", "0.04", "--skip-baseline", "--no-video", "--no-check", "--out", str(out)]
+    assert _cli.main("laikago_jump", "t", [*flags, "--end-off-box"]) == 0
+    assert json.loads((out / "config.json").read_text())["end_off_box"] is True
+    assert "no part of the robot may touch the box" in capsys.readouterr().out
+    # A resume takes the test from the folder, not from its own flags.
+    assert _cli.main("laikago_jump", "t", ["--out", str(out), "--resume"]) == 0
+    assert "no part of the robot may touch the box" in capsys.readouterr().out
 
 
 @pytest.mark.parametrize(
