@@ -28,24 +28,23 @@ def _random_poses(task, h, rng, count):
     return np.asarray(qs)
 
 
-@pytest.mark.parametrize("name", ["laikago_jump", "half_cheetah_jump"])
-def test_gap_matches_mujoco_geom_distance(name):
-    task, h = mc.tasks.get(name), 0.3
+def _mujoco_gaps(task, h, qs, geoms):
+    """MuJoCo's smallest ``mj_geomDistance`` between the geoms (ids) and the box, per pose."""
     m = copy.deepcopy(task.mj_model)
     tasks_lib.apply_env_host(m, mc.EnvParams(box_height=h), task)
     d = mujoco.MjData(m)
     box = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_GEOM, "obstacle")
-    geoms = [mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_GEOM, g) for g in task.body_geoms]
-    qs = _random_poses(task, h, np.random.default_rng(0), 300)
     ref = []
     for q in qs:
         d.qpos[:] = q
         mujoco.mj_forward(m, d)
-        ref.append(min(mujoco.mj_geomDistance(m, d, g, box, 10.0, None) for g in geoms))
-    ref = np.asarray(ref)
-    gap = np.asarray(task.body_box_gap(jnp.asarray(qs, jnp.float32), h))
+        ref.append(min(mujoco.mj_geomDistance(m, d, int(g), box, 10.0, None) for g in geoms))
+    return np.asarray(ref)
+
+
+def _assert_gaps_agree(gap, ref, min_apart, min_touching):
     apart = (ref > 1e-3) & (gap > 1e-3)
-    assert apart.sum() > 100 and (ref <= 0).sum() > 30  # both kinds of pose are sampled
+    assert apart.sum() > min_apart and (ref <= 0).sum() > min_touching  # both kinds of pose are sampled
     np.testing.assert_allclose(gap[apart], ref[apart], atol=2e-5)
     # Touching agrees wherever MuJoCo's distance is reliable (not deep inside the box, where its
     # capsule-box distance can read positive).
@@ -54,15 +53,20 @@ def test_gap_matches_mujoco_geom_distance(name):
 
 
 @pytest.mark.parametrize("name", ["laikago_jump", "half_cheetah_jump"])
+def test_gap_matches_mujoco_geom_distance(name):
+    task, h = mc.tasks.get(name), 0.3
+    geoms = [mujoco.mj_name2id(task.mj_model, mujoco.mjtObj.mjOBJ_GEOM, g) for g in task.body_geoms]
+    qs = _random_poses(task, h, np.random.default_rng(0), 300)
+    gap = np.asarray(task.body_box_gap(jnp.asarray(qs, jnp.float32), h))
+    _assert_gaps_agree(gap, _mujoco_gaps(task, h, qs, geoms), 100, 30)
+
+
+@pytest.mark.parametrize("name", ["laikago_jump", "half_cheetah_jump"])
 def test_robot_gap_matches_mujoco_geom_distance(name):
     # Every robot geom that collides with the box, legs and feet in any pose (joints moved too).
     task, h = mc.tasks.get(name), 0.3
-    m = copy.deepcopy(task.mj_model)
-    tasks_lib.apply_env_host(m, mc.EnvParams(box_height=h), task)
-    d = mujoco.MjData(m)
-    box = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_GEOM, "obstacle")
-    geoms = [int(g) for g in task._box_colliders[0]]
-    names = {mujoco.mj_id2name(m, mujoco.mjtObj.mjOBJ_GEOM, g) for g in geoms}
+    geoms = task._box_colliders[0]
+    names = {mujoco.mj_id2name(task.mj_model, mujoco.mjtObj.mjOBJ_GEOM, int(g)) for g in geoms}
     if name == "laikago_jump":
         assert names == {"trunk_collision"} | {
             f"{leg}_{p}" for leg in ("FR", "FL", "RR", "RL") for p in ("foot", "shank")
@@ -72,20 +76,10 @@ def test_robot_gap_matches_mujoco_geom_distance(name):
     rng = np.random.default_rng(1)
     qs = _random_poses(task, h, rng, 300)
     qs[:, 7 if task.body == "free" else 3 :] += rng.uniform(-0.6, 0.6, (len(qs), len(task.joint_names)))
-    # Lower, so that the legs meet the box as often as the torso.
+    # Raised, so that the legs meet the box's top as often as the torso does.
     qs[:, 2 if task.body == "free" else 1] += 0.2
-    ref = []
-    for q in qs:
-        d.qpos[:] = q
-        mujoco.mj_forward(m, d)
-        ref.append(min(mujoco.mj_geomDistance(m, d, g, box, 10.0, None) for g in geoms))
-    ref = np.asarray(ref)
     gap = np.asarray(jax.jit(task.robot_box_gap)(jnp.asarray(qs, jnp.float32), h))
-    apart = (ref > 1e-3) & (gap > 1e-3)
-    assert apart.sum() > 60 and (ref <= 0).sum() > 60
-    np.testing.assert_allclose(gap[apart], ref[apart], atol=2e-5)
-    shallow = ref > -0.02
-    assert np.mean((gap[shallow] <= 1e-3) == (ref[shallow] <= 1e-3)) > 0.97
+    _assert_gaps_agree(gap, _mujoco_gaps(task, h, qs, geoms), 60, 60)
     # Flat ground: the sunk slab is level with the floor, and standing on it is no touch.
     assert np.all(np.isinf(np.asarray(task.robot_box_gap(jnp.asarray(qs[:4], jnp.float32), 0.0))))
 
