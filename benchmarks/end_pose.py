@@ -15,7 +15,9 @@ backend: C MuJoCo in float64), sets the model to the rollout's last state, and
 lists the geoms that touch the box there (``touching_box``, from
 ``mjx_curriculum.check.touching_box``: the names of the robot's geoms in
 contact with the obstacle geom; null for a rollout that diverged). A jump that
-ends off the box has none. Boxes below ``--min-height`` (default 0.01 m: flat ground's sunk slab)
+ends off the box has none. ``end_box_gap_m`` is the fitness's own measure of
+that state (``Metrics.end_box_gap``), which ``--end-off-box`` (``Task.end_off_box``)
+tests; ``succeed_end_off_box`` counts the successes that would pass it. Boxes below ``--min-height`` (default 0.01 m: flat ground's sunk slab)
 are skipped.
 
 The replay is C MuJoCo's, so a stage found on MJX may score differently here
@@ -130,6 +132,8 @@ def main(argv=None) -> int:
             "goal_distance_m": float(m.goal_distance[0]),
             "torso_end_m": [float(v) for v in final[:3]],
             "touching_box": touching,
+            # The fitness's own measure of the same state (Task.robot_box_gap; --end-off-box tests it).
+            "end_box_gap_m": None if touching is None else float(m.end_box_gap[0]),
         }
         rows.append(row)
         where = "diverged" if touching is None else ", ".join(touching) or "off the box"
@@ -139,6 +143,11 @@ def main(argv=None) -> int:
     print(
         f"of {len(on) + len(off)} bests that succeed here, {len(on)} end touching the box, {len(off)} off it"
     )
+    gap = mc.tasks.BODY_CONTACT_GAP
+    strict = [r for r in on + off if r["end_box_gap_m"] > gap]
+    # Where the fitness's gap and C MuJoCo's contacts disagree (a contact distance between 0 and 1 mm).
+    disagree = [r for r in on + off if (r["end_box_gap_m"] > gap) == bool(r["touching_box"])]
+    print(f"{len(strict)} of them pass --end-off-box; the gap and the contacts disagree on {len(disagree)}")
     result = {
         "task": task.name,
         "backend": "native",
@@ -149,6 +158,8 @@ def main(argv=None) -> int:
         "machine": machine_info(),
         "succeed_here": len(on) + len(off),
         "succeed_touching_box": len(on),
+        "succeed_end_off_box": len(strict),
+        "gap_contacts_disagree": len(disagree),
         "rows": rows,
     }
     write_result(args.out, result)

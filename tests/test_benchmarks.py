@@ -450,6 +450,8 @@ def test_end_pose_names_what_touches_the_box_at_the_end(tmp_path, capsys, monkey
     assert rows[0]["touching_box"] == [] and rows[1]["touching_box"] == ["RL_foot"]
     assert rows[1]["torso_end_m"][0] > 0.9 + 0.4  # the trunk is well past the box's far edge (0.90 m)
     assert (result["succeed_here"], result["succeed_touching_box"]) == (2, 1)
+    assert rows[0]["end_box_gap_m"] > 0.01 and rows[1]["end_box_gap_m"] <= 0  # the fitness's view agrees
+    assert (result["succeed_end_off_box"], result["gap_contacts_disagree"]) == (1, 0)
     printed = capsys.readouterr().out
     assert "end: off the box" in printed and "end: RL_foot" in printed
 

@@ -1041,6 +1041,32 @@ def test_the_replay_names_what_touches_the_box_at_the_end(laikago):
         assert replay["success"]
         ends.append(replay["touching_box_at_end"])
     assert ends == [[], ["RL_foot"]]
+    # The same two jumps under the test that asks for nothing on the box at the end: the 0.05 m
+    # jump passes it, 10.8 mm clear; the 0.10 m jump fails it on that foot alone (its utility
+    # and every other statistic unchanged), in the fitness and in the trajectory form alike.
+    strict = dataclasses.replace(task, end_off_box=True)
+    strict_fitness = mc.make_fitness(strict, 20, "native", options=fitness.options)
+    for index, height, passes in ((1, 0.05, True), (2, 0.1, False)):
+        best = _result_knots(f"{name}_knots.npz", f"curriculum_stage{index}_best_knots")[None]
+        plain, m = fitness.metrics(best, height), strict_fitness.metrics(best, height, trajectory=True)
+        assert bool(plain.success[0]) and bool(m.success[0]) is passes
+        assert float(m.utility[0]) == float(plain.utility[0])
+        assert (float(m.end_box_gap[0]) > mc.tasks.BODY_CONTACT_GAP) is passes
+        assert float(m.end_box_gap[0]) == float(plain.end_box_gap[0])
+        assert bool(strict.trajectory_success(m.trajectory, height)[0]) is passes
+    with pytest.raises(ValueError, match="box_height"):
+        strict.trajectory_success(m.trajectory)
+    # The penalty that tells the search about the test charges per metre inside the 5 cm margin.
+    best = _result_knots(f"{name}_knots.npz", "curriculum_stage2_best_knots")[None]
+    weighted = mc.make_fitness(
+        task, 20, "native", options=dataclasses.replace(fitness.options, end_box_penalty=100.0)
+    )
+    for height in (0.1, 0.0):  # on flat ground nothing is charged
+        plain, m = fitness.metrics(best, height), weighted.metrics(best, height)
+        gap = float(plain.end_box_gap[0])
+        charge = 100.0 * max(mc.fitness.END_BOX_MARGIN - gap, 0.0)
+        assert float(m.utility[0]) == pytest.approx(float(plain.utility[0]) - charge, abs=1e-4)
+        assert (charge > 4.9) is (height > 0)
     # Standing in the home pose on the floor in front of the box, nothing touches it; with the
     # trunk sunk into the box's top (its centre at the top, over the box's middle), the trunk does.
     home = np.asarray(task.mj_model.key("home").qpos)
@@ -1050,6 +1076,90 @@ def test_the_replay_names_what_touches_the_box_at_the_end(laikago):
     assert "trunk_collision" in mc.check.touching_box(task, 0.4, sunk)
     with pytest.raises(ValueError, match="qpos"):
         mc.check.touching_box(task, 0.2, home[:-1])
+
+
+def test_the_end_off_box_run_on_the_010m_box_is_as_recorded(laikago):
+    # docs/RESULTS.md, "where the solved jumps end": the H100 run's 0.05 m jump as the start of a
+    # 0.10 m stage under --end-off-box (native, 2-core CPU, seed 1): solved in 10 generations, by a
+    # jump that ends with all four feet on the floor beyond the box. The H100's own 0.10 m jump
+    # (test above) ends with a hind foot on the box and fails this test.
+    name = "laikago_cpu_native_end_off_box_0.10m_from_h100_0.05m_seed1"
+    saved = _result_json(f"{name}_config.json")
+    assert saved["end_off_box"] is True and saved["max_body_contact"] == 0.1
+    task = dataclasses.replace(laikago, max_body_contact=0.1, end_off_box=True)
+    config = mc.CurriculumConfig.from_dict(saved["config"])
+    assert (config.backend, config.population, config.seed, config.heights) == ("native", 256, 1, (0.1,))
+    start = _result_knots(
+        "laikago_h100_mjx_fast_preset_from_flat_seed1_knots.npz", "curriculum_stage1_best_knots"
+    )
+    np.testing.assert_array_equal(np.asarray(saved["initial_knots"], np.float32), start)
+    stage = _result_json(f"{name}_metrics.json")["curriculum"]["stages"][0]
+    assert (
+        stage["success"]
+        and stage["generations"] == 10
+        and stage["check"]["replay"]["touching_box_at_end"] == []
+    )
+    fitness = mc.make_fitness(task, 20, "native", options=config.fitness_options)
+    best = _result_knots(f"{name}_knots.npz", "curriculum_stage0_best_knots")
+    m = fitness.metrics(best[None], 0.1)
+    assert bool(m.success[0]) and float(m.end_box_gap[0]) > 0.3  # 0.36 m
+    assert float(m.utility[0]) == pytest.approx(stage["best_utility"], abs=1e-4)  # the same backend
+    assert mc.check.touching_box(task, 0.1, np.asarray(m.final_qpos[0], np.float64)) == []
+
+
+def test_seed_3s_end_off_box_runs_are_as_recorded(laikago):
+    # docs/RESULTS.md, "where the solved jumps end": seed 3's 0.20 m jump as the start of the 0.25,
+    # 0.275 and 0.30 m boxes under --end-off-box (native, 2-core CPU). Without a penalty the 0.275 m
+    # stage's start fails on a hind foot 0.15 mm above the box alone, and 50 generations find no
+    # better J; with --end-box-penalty 100 every box is solved (0.30 m after a split at 0.2875 m),
+    # each jump ending clear of the box.
+    stem = "laikago_cpu_native_end_off_box_{}0.25-0.30m_from_seed3_0.20m{}"
+    start = _result_knots(
+        "laikago_native_fast_preset_from_flat_seed3_knots.npz", "curriculum_stage4_best_knots"
+    )
+    task = dataclasses.replace(laikago, max_body_contact=0.1, end_off_box=True)
+    for penalty, name in ((0.0, stem.format("", "_stopped")), (100.0, stem.format("penalty100_", ""))):
+        saved = _result_json(f"{name}_config.json")
+        assert saved["end_off_box"] is True
+        np.testing.assert_array_equal(np.asarray(saved["initial_knots"], np.float32), start)
+        config = mc.CurriculumConfig.from_dict(saved["config"])
+        assert (config.seed, config.heights, config.fitness_options.end_box_penalty) == (
+            3,
+            (0.25, 0.275, 0.3),
+            penalty,
+        )
+        run = _result_json(f"{name}_metrics.json")["curriculum"]
+        fitness = mc.make_fitness(task, 20, "native", options=config.fitness_options)
+        if penalty == 0:
+            assert [(s["env"]["box_height"], s["success"]) for s in run["stages"]] == [(0.25, True)]
+            stopped = run["stopped"]
+            assert (
+                stopped["env"]["box_height"] == 0.275
+                and stopped["best_utility"] == stopped["initial_utility"]
+            )
+            best = _result_knots(f"{name}_knots.npz", "curriculum_stopped_best_knots")
+            m = fitness.metrics(best[None], 0.275)
+            assert not bool(m.success[0]) and 0 < float(m.end_box_gap[0]) <= mc.tasks.BODY_CONTACT_GAP
+            loose = mc.make_fitness(
+                dataclasses.replace(task, end_off_box=False), 20, "native", options=config.fitness_options
+            )
+            assert bool(loose.metrics(best[None], 0.275).success[0])  # the new test alone fails it
+            continue
+        stages = run["stages"]
+        assert [(s["env"]["box_height"], s["success"], s["generations"]) for s in stages] == [
+            (0.25, True, 20),
+            (0.275, True, 0),
+            (0.3, False, 300),
+            (0.2875, True, 150),
+            (0.3, True, 20),
+        ]
+        for s in stages:
+            best = _result_knots(f"{name}_knots.npz", f"curriculum_stage{s['index']}_best_knots")
+            m = fitness.metrics(best[None], s["env"]["box_height"])
+            assert bool(m.success[0]) is s["success"]
+            assert float(m.utility[0]) == pytest.approx(s["best_utility"], abs=1e-4)
+            if s["success"]:
+                assert float(m.end_box_gap[0]) > 0.05  # clear of the penalty's margin too
 
 
 def test_a_gpu_run_folder_reads_on_this_cpu(tmp_path, laikago):
