@@ -375,6 +375,19 @@ def test_the_gated_polish_of_seed4s_jump_and_the_steps_after_it_are_as_recorded(
     assert all(s["check"]["replay"]["success"] for s in log["next"])
 
 
+def _gpu_fast_preset_run(name, device, seed, fitness):
+    """A stopped GPU run of the Laikago fast preset (MJX, population 2048): its curriculum record, checked."""
+    record = _result_json(f"{name}_metrics.json")
+    assert record["device"] == device and record["baseline"] is None and record["stopped"]
+    jsonschema.validate(record, report.METRICS_SCHEMA)
+    run = record["curriculum"]
+    assert (run["backend"], run["population"], run["planned_stages"]) == ("mjx", 2048, 12)
+    config = mc.CurriculumConfig.from_dict(_result_json(f"{name}_config.json")["config"])
+    assert (config.population, config.seed, config.backend) == (2048, seed, "mjx")
+    assert config.fitness_options == fitness.options
+    return run
+
+
 def _fast_preset_fitness(laikago):
     """The Laikago's task and native fitness under the fast preset's utility and success test."""
     from experiments.presets import PRESETS, task_preset
@@ -928,14 +941,7 @@ def test_the_h200_fast_preset_run_from_flat_ground_is_as_recorded(laikago):
     # success on MJX, fails in C MuJoCo there and here alike, whatever the last bits of its knots.
     _, fitness = _fast_preset_fitness(laikago)
     name = "laikago_h200_mjx_fast_preset_from_flat_seed0"
-    record = _result_json(f"{name}_metrics.json")
-    assert record["device"] == "NVIDIA H200" and record["baseline"] is None and record["stopped"]
-    jsonschema.validate(record, report.METRICS_SCHEMA)
-    run = record["curriculum"]
-    assert (run["backend"], run["population"], run["planned_stages"]) == ("mjx", 2048, 12)
-    config = mc.CurriculumConfig.from_dict(_result_json(f"{name}_config.json")["config"])
-    assert (config.population, config.seed, config.backend) == (2048, 0, "mjx")
-    assert config.fitness_options == fitness.options
+    run = _gpu_fast_preset_run(name, "NVIDIA H200", 0, fitness)
     stages = run["stages"]
     assert [s["env"]["box_height"] for s in stages] == [0.0, 0.05, 0.1, 0.15]
     assert [s["generations"] for s in stages] == [35, 45, 15, 300] and all(s["success"] for s in stages)
@@ -988,14 +994,7 @@ def test_the_h100_fast_preset_run_from_flat_ground_is_as_recorded(laikago):
     # host did. The 0.10 m best passes here too, but knots 1e-6 rad apart both succeed and fail.
     _, fitness = _fast_preset_fitness(laikago)
     name = "laikago_h100_mjx_fast_preset_from_flat_seed1"
-    record = _result_json(f"{name}_metrics.json")
-    assert record["device"].startswith("NVIDIA H100") and record["baseline"] is None and record["stopped"]
-    jsonschema.validate(record, report.METRICS_SCHEMA)
-    run = record["curriculum"]
-    assert (run["backend"], run["population"], run["planned_stages"]) == ("mjx", 2048, 12)
-    config = mc.CurriculumConfig.from_dict(_result_json(f"{name}_config.json")["config"])
-    assert (config.population, config.seed, config.backend) == (2048, 1, "mjx")
-    assert config.fitness_options == fitness.options
+    run = _gpu_fast_preset_run(name, "NVIDIA H100 80GB HBM3", 1, fitness)
     stages = run["stages"]
     assert [s["env"]["box_height"] for s in stages] == [0.0, 0.05, 0.1]
     assert [s["generations"] for s in stages] == [45, 25, 50] and all(s["success"] for s in stages)
