@@ -86,6 +86,7 @@ def measure(
     num_points: int,
     height: float,
     devices: int | None = None,
+    warp_chunk: int | None = None,
 ) -> dict:
     mesh = None
     if backend == "mjx" and devices is not None:
@@ -93,7 +94,8 @@ def measure(
     label, impl = backend, "jax"
     if backend == "mjx-warp":
         backend, impl = "mjx", "warp"
-    fitness = mc.make_fitness(task, num_points, backend, mesh=mesh, mjx_impl=impl)
+    opts = {} if warp_chunk is None else {"warp_chunk": warp_chunk}
+    fitness = mc.make_fitness(task, num_points, backend, mesh=mesh, mjx_impl=impl, **opts)
     key = jax.random.PRNGKey(population)
     knots = 0.2 * jax.random.normal(key, (population, *fitness.knot_shape))
     env = jnp.float32(height)
@@ -128,6 +130,8 @@ def measure(
         else f"cpu x{_native.num_threads()}",
         "devices": (devices or 1) if fitness.backend == "mjx" else 0,
         "mjx_impl": impl if fitness.backend == "mjx" else None,
+        # Control steps per call into Warp (FitnessOptions.warp_chunk, as the episode divides it).
+        "warp_chunk": fitness.warp_chunk if label == "mjx-warp" else None,
     }
 
 
@@ -156,13 +160,17 @@ def plot(rows: list[dict], path: Path) -> None:
     import matplotlib.pyplot as plt
 
     fig, ax = plt.subplots(figsize=(6, 4))
-    for key in sorted({(r["task"], r["backend"]) for r in rows}):
-        sel = sorted((r for r in rows if (r["task"], r["backend"]) == key), key=lambda r: r["population"])
+
+    def key(r):
+        return r["task"], r["backend"], r.get("warp_chunk") or 0
+
+    for k in sorted({key(r) for r in rows}):
+        sel = sorted((r for r in rows if key(r) == k), key=lambda r: r["population"])
         ax.loglog(
             [r["population"] for r in sel],
             [r["steps_per_s"] for r in sel],
             "o-",
-            label=f"{key[0]} / {key[1]}",
+            label=f"{k[0]} / {k[1]}" + (f" ({k[2]} steps a call)" if k[2] else ""),
         )
     ax.set_xlabel("population")
     ax.set_ylabel("env-steps / s")
@@ -216,10 +224,18 @@ def main(argv=None) -> int:
         default=None,
         help="MJX device counts to shard the population over (e.g. 1 2 4); default: one device",
     )
+    parser.add_argument(
+        "--warp-chunks",
+        nargs="+",
+        type=int,
+        default=[mc.FitnessOptions().warp_chunk],
+        help="mjx-warp: control steps per call into Warp, one row each (FitnessOptions.warp_chunk; "
+        "1 is one call per step, as mjx.step makes)",
+    )
     parser.add_argument("--out", type=Path, default=Path("benchmarks/results/throughput.json"))
     args = parser.parse_args(argv)
-    if args.repeats < 1 or any(p < 1 for p in args.populations):
-        print("error: --repeats and populations must be >= 1", file=sys.stderr)
+    if args.repeats < 1 or any(p < 1 for p in args.populations) or any(k < 1 for k in args.warp_chunks):
+        print("error: --repeats, populations and --warp-chunks must be >= 1", file=sys.stderr)
         return 2
     try:
         tasks = [mc.tasks.get(name) for name in args.tasks]
@@ -248,16 +264,22 @@ def main(argv=None) -> int:
             if backend == "native":
                 pops = args.native_populations or [p for p in args.populations if p <= 4096]
             counts = (args.devices or [None]) if backend == "mjx" else [None]
+            chunks = args.warp_chunks if backend == "mjx-warp" else [None]
             for devices in counts:
-                for pop in pops:
-                    height = min(args.height, task.max_box_height)
-                    row = measure(task, backend, pop, args.repeats, args.num_points, height, devices)
-                    rows.append(row)
-                    print(
-                        f"{row['task']:<18} {row['backend']:<8} {row['devices']:>3} {pop:>6} "
-                        f"{row['steps_per_s']:>12.4g} {row['seconds_per_generation']:>9.3f} {row['compile_s']:>9.1f}",
-                        flush=True,
-                    )
+                for chunk in chunks:
+                    for pop in pops:
+                        height = min(args.height, task.max_box_height)
+                        row = measure(
+                            task, backend, pop, args.repeats, args.num_points, height, devices, chunk
+                        )
+                        rows.append(row)
+                        name = row["backend"] + (f"/{row['warp_chunk']}" if chunk else "")
+                        print(
+                            f"{row['task']:<18} {name:<8} {row['devices']:>3} {pop:>6} "
+                            f"{row['steps_per_s']:>12.4g} {row['seconds_per_generation']:>9.3f} "
+                            f"{row['compile_s']:>9.1f}",
+                            flush=True,
+                        )
     add_scaling(rows)
     args.out.parent.mkdir(parents=True, exist_ok=True)
     result = {
@@ -267,6 +289,7 @@ def main(argv=None) -> int:
             "height": args.height,
             "repeats": args.repeats,
             "duration": args.duration,
+            "warp_chunks": args.warp_chunks,
         },
         "rows": rows,
     }

@@ -9,6 +9,10 @@ implementation runs it as XLA ops. Selected by ``FitnessOptions(mjx_impl="warp")
   implementation's own (every collision pair's largest contact count, and the constraint rows
   those contacts and the joint limits make), so no contact is ever dropped for want of room.
 - On a GPU the kernels of a step are replayed as one staged CUDA graph (``graph_mode``).
+- :func:`steps` runs several control steps in one call into Warp. Every call stages all of the
+  step's buffers (about 200 copies set up from Python, about 1 ms on the host whatever the
+  population) before its graph replays; MJX's own ``mjx.step`` pays that for every physics step,
+  which at a few thousand worlds costs more than the physics (``benchmarks/NOTES.md`` item 62).
 - The scenes run fewer solver iterations than MuJoCo's default on purpose (``Task.solver``);
   Warp's notice for each step that reaches the limit is turned off, its notices of buffer
   overflows are kept.
@@ -19,14 +23,16 @@ from __future__ import annotations
 import contextlib
 import functools
 import importlib.util
+import inspect
 import io
 
 import jax
+import jax.numpy as jnp
 import mujoco
 
 from mjx_curriculum._mjx import mjx
 
-__all__ = ["available", "check_available", "data", "model"]
+__all__ = ["available", "check_available", "data", "model", "steps"]
 
 
 def available() -> bool:
@@ -79,3 +85,162 @@ def data(mj_model: mujoco.MjModel, batch: int) -> mjx.Data:
     ncon, nefc = _capacity(mj_model)
     with jax.ensure_compile_time_eval():
         return mjx.make_data(mj_model, impl="warp", naconmax=max(1, batch * ncon), njmax=max(1, nefc))
+
+
+def _forward_module():
+    # MJX's generated binding of one Warp step: its shim sets MuJoCo Warp's model and data from the
+    # flattened buffers and calls ``mjwarp.step``; ``_step_jax_impl`` builds that call. Both are
+    # private to the pinned mujoco-mjx version (pyproject.toml): checked here, one clear error.
+    with contextlib.redirect_stdout(io.StringIO()):
+        from mujoco.mjx.warp import ffi, forward
+    for name in ("_step_shim", "_step_jax_impl", "mjwarp"):
+        if not hasattr(forward, name):
+            raise ImportError(
+                f"mujoco.mjx.warp.forward has no {name}: mjx_impl='warp' needs the mujoco-mjx version "
+                "that pyproject.toml pins"
+            )
+    return ffi, forward
+
+
+class _ChunkedWarp:
+    """Stands in for the ``mujoco_warp`` module inside MJX's step shim: ``step`` runs a chunk."""
+
+    def __init__(self, real, run):
+        self._real, self.step = real, run
+
+    def __getattr__(self, name):
+        return getattr(self._real, name)
+
+
+@functools.cache
+def _chunk_shim(substeps: int):
+    """A Warp callable body: MJX's step shim whose one step becomes ``K`` control steps.
+
+    Takes the shim's arguments, then ``ctrl_seq`` ``(K, nworld, nu)``, and writes the state after
+    each control step into the outputs ``qpos_seq`` ``(K, nworld, nq)`` and ``qvel_seq``
+    ``(K, nworld, nv)``. Each control step copies its controls into the data, then runs
+    ``substeps`` physics steps: inside one CUDA graph, so nothing returns to the host between them.
+    """
+    import warp as wp
+
+    _, forward = _forward_module()
+    params = list(inspect.signature(forward._step_shim).parameters.values())
+
+    def shim(*args):
+        *step_args, ctrl_seq, qpos_seq, qvel_seq = args
+        real = forward.mjwarp
+
+        def run(m, d):
+            for k in range(ctrl_seq.shape[0]):
+                wp.copy(d.ctrl, ctrl_seq[k])
+                for _ in range(substeps):
+                    real.step(m, d)
+                wp.copy(qpos_seq[k], d.qpos)
+                wp.copy(qvel_seq[k], d.qvel)
+
+        forward.mjwarp = _ChunkedWarp(real, run)
+        try:
+            forward._step_shim(*step_args)
+        finally:
+            forward.mjwarp = real
+
+    extra = [
+        inspect.Parameter(name, inspect.Parameter.POSITIONAL_OR_KEYWORD, annotation=wp.array3d(dtype=float))
+        for name in ("ctrl_seq", "qpos_seq", "qvel_seq")
+    ]
+    shim.__signature__ = inspect.Signature(params + extra)
+    shim.__name__ = shim.__qualname__ = f"mjx_curriculum_chunk_{substeps}"
+    return shim
+
+
+def _chunk_call(m: mjx.Model, d: mjx.Data, ctrl: jax.Array, substeps: int):
+    """One call into Warp on data laid out by world: ``ctrl`` ``(nworld, K, nu)``."""
+    ffi, forward = _forward_module()
+    nworld, k, _ = ctrl.shape
+    nq, nv = d.qpos.shape[-1], d.qvel.shape[-1]
+    make = ffi.jax_callable_variadic_tuple
+    seqs = []
+
+    def chunked(func, num_outputs=1, output_dims=None, stage_in_argnames=(), stage_out_argnames=(), **kw):
+        if func is not forward._step_shim:
+            raise RuntimeError("mujoco.mjx.warp's step called an unexpected Warp function")
+        call = make(
+            _chunk_shim(substeps),
+            num_outputs=num_outputs + 2,
+            output_dims={**(output_dims or {}), "qpos_seq": (k, nworld, nq), "qvel_seq": (k, nworld, nv)},
+            # Staged: copied in and out on every call, as the graph's buffers must be.
+            stage_in_argnames=set(stage_in_argnames or ()) | {"ctrl_seq"},
+            stage_out_argnames=set(stage_out_argnames or ()) | {"qpos_seq", "qvel_seq"},
+            **kw,
+        )
+
+        def bound(*args):
+            out = call(*args, jnp.swapaxes(ctrl, 0, 1).astype(jnp.float32))
+            seqs.extend(out[-2:])
+            return out[:-2]
+
+        return bound
+
+    ffi.jax_callable_variadic_tuple = chunked
+    try:
+        d = forward._step_jax_impl(m, d)
+    finally:
+        ffi.jax_callable_variadic_tuple = make
+    if len(seqs) != 2:
+        raise RuntimeError("mujoco.mjx.warp's step did not make exactly one Warp call")
+    return d, jnp.swapaxes(seqs[0], 0, 1), jnp.swapaxes(seqs[1], 0, 1)
+
+
+@functools.cache
+def _steps_fn(substeps: int):
+    ffi, _ = _forward_module()
+
+    @jax.custom_batching.custom_vmap
+    def run(m, d, ctrl):
+        # One world's data (MJX's marshalling adds its world axis), or, inside the batching rule,
+        # data with every world on one axis: ``ctrl`` ``(..., K, nu)`` has the same worlds.
+        lead, seqs = ctrl.shape[:-2], []
+
+        def call(m_, d_):
+            d_, qpos, qvel = _chunk_call(m_, d_, ctrl.reshape(-1, *ctrl.shape[-2:]), substeps)
+            seqs.extend((qpos, qvel))
+            return d_
+
+        d = ffi.marshal_jax_warp_callable(call)(m, d)
+        return (d, *(x.reshape(*lead, *x.shape[-2:]) for x in seqs))
+
+    @run.def_vmap
+    def run_vmap(axis_size, in_batched, m, d, ctrl):
+        if not in_batched[2]:
+            ctrl = jnp.broadcast_to(ctrl, (axis_size, *ctrl.shape))
+        lead = ctrl.shape[:-2]
+        seqs = []
+
+        def flat(unused_axis_size, is_batched, m_, d_, ctrl_):
+            # MJX's marshalling has put every world of every enclosing vmap on one axis.
+            d_, qpos, qvel = run(m_, d_, ctrl_.reshape(-1, *ctrl_.shape[-2:]))
+            seqs.extend((qpos.reshape(*lead, *qpos.shape[-2:]), qvel.reshape(*lead, *qvel.shape[-2:])))
+            return d_, is_batched[1]
+
+        d, d_batched = ffi.marshal_custom_vmap(flat)(axis_size, in_batched, m, d, ctrl)
+        return (d, *seqs), (d_batched, True, True)
+
+    return run
+
+
+def steps(
+    m: mjx.Model, d: mjx.Data, ctrl: jax.Array, substeps: int = 1
+) -> tuple[mjx.Data, jax.Array, jax.Array]:
+    """``K`` control steps of Warp data in one call: what ``K`` rounds of ``mjx.step`` give.
+
+    Args:
+      m: a Warp model (:func:`model`, fields edited as ``tasks.with_env`` does).
+      d: one world's Warp data (:func:`data`); under ``jax.vmap`` as ``mjx.step`` is.
+      ctrl: ``(K, nu)`` controls, one row per control step.
+      substeps: physics steps per control step.
+
+    Returns:
+      The data after the ``K`` steps, and the ``(K, nq)`` positions and ``(K, nv)`` velocities
+      after each control step.
+    """
+    return _steps_fn(substeps)(m, d, ctrl)

@@ -409,16 +409,11 @@ class Fitness:
         return self._update(acc, qpos0, zero, self._weights[0], self._window[0], box_height)
 
     def _rollout_mjx(self, ctrl, env, trajectory, stride):
-        task = self.task
         if self._warp:
-            model = tasks_lib.with_env(_warp.model(task.mj_model), env, task)
-            # Contact room for every world of the call: the R episodes are vmapped around this (a
-            # caller's own vmap around the fitness is not counted: Warp would report an overflow).
-            data0 = _warp.data(task.mj_model, ctrl.shape[0] * robust.rollouts_per_member(self.options))
-        else:
-            model = tasks_lib.with_env(task.mjx_model, env, task)
-            data0 = mjx.make_data(model)
-        data0 = data0.replace(
+            return self._rollout_warp(ctrl, env, trajectory, stride)
+        task = self.task
+        model = tasks_lib.with_env(task.mjx_model, env, task)
+        data0 = mjx.make_data(model).replace(
             qpos=jnp.asarray(task.home_qpos, jnp.float32), ctrl=jnp.asarray(task.home_ctrl, jnp.float32)
         )
         inputs = (
@@ -428,23 +423,12 @@ class Fitness:
         )
         sub = task.n_substeps
         cut_every = self.options.gradient_window
-        edited = None
-        if self._warp:
-            # Warp reads a batched model field at world % its batch size, and flattens any vmap
-            # around this one (the R episodes', a caller's) with the members' into one world index
-            # (outer * pop + member): each member then needs its own copy of the fields env edits.
-            edited = {
-                f: jnp.broadcast_to(getattr(model, f), (ctrl.shape[0], *getattr(model, f).shape))
-                for f in tasks_lib.ENV_MODEL_FIELDS
-            }
 
-        def member(ctrl_seq, acc0, edited):
-            m = model if edited is None else model.replace(**edited)
-
+        def member(ctrl_seq, acc0):
             def physics(data):
                 if sub == 1:
-                    return mjx.step(m, data)
-                return jax.lax.fori_loop(0, sub, lambda _, d: mjx.step(m, d), data)
+                    return mjx.step(model, data)
+                return jax.lax.fori_loop(0, sub, lambda _, d: mjx.step(model, d), data)
 
             def step(carry, inputs):
                 data, acc = carry
@@ -461,6 +445,59 @@ class Fitness:
                 step, (data0, acc0), (ctrl_seq, *inputs), unroll=self.options.unroll
             )
             return acc, data.qpos, traj
+
+        acc0 = jax.tree.map(lambda x: x[0], self._initial_acc(1, env.box_height))
+        acc, final_qpos, traj = jax.vmap(member, in_axes=(0, None))(ctrl, acc0)
+        if trajectory:
+            traj = self._with_initial(traj, stride)
+        return acc, final_qpos, traj
+
+    @property
+    def warp_chunk(self) -> int:
+        """Control steps per call into Warp: the largest divisor of the episode's steps <= ``options.warp_chunk``."""
+        n = self.task.num_steps
+        return max(k for k in range(1, min(n, self.options.warp_chunk) + 1) if n % k == 0)
+
+    def _rollout_warp(self, ctrl, env, trajectory, stride):
+        task = self.task
+        model = tasks_lib.with_env(_warp.model(task.mj_model), env, task)
+        # Contact room for every world of the call: the R episodes are vmapped around this (a
+        # caller's own vmap around the fitness is not counted: Warp would report an overflow).
+        data0 = _warp.data(task.mj_model, ctrl.shape[0] * robust.rollouts_per_member(self.options))
+        data0 = data0.replace(
+            qpos=jnp.asarray(task.home_qpos, jnp.float32), ctrl=jnp.asarray(task.home_ctrl, jnp.float32)
+        )
+        k = self.warp_chunk
+        chunks = task.num_steps // k
+        inputs = (
+            jnp.asarray(self._weights[1:]).reshape(chunks, k),
+            jnp.asarray(self._window[1:]).reshape(chunks, k),
+        )
+        # Warp reads a batched model field at world % its batch size, and flattens any vmap around
+        # this one (the R episodes', a caller's) with the members' into one world index (outer * pop
+        # + member): each member then needs its own copy of the fields env edits.
+        edited = {
+            f: jnp.broadcast_to(getattr(model, f), (ctrl.shape[0], *getattr(model, f).shape))
+            for f in tasks_lib.ENV_MODEL_FIELDS
+        }
+
+        def member(ctrl_seq, acc0, edited):
+            m = model.replace(**edited)
+
+            def update(acc, inputs):
+                qpos, qvel, w, win = inputs
+                return self._update(acc, qpos, jnp.max(jnp.abs(qvel)), w, win, env.box_height), None
+
+            def chunk(carry, inputs):
+                # K control steps in one call into Warp, then the K states scored here.
+                data, acc = carry
+                u, w, win = inputs
+                data, qpos, qvel = _warp.steps(m, data, u, task.n_substeps)
+                acc, _ = jax.lax.scan(update, acc, (qpos, qvel, w, win))
+                return (data, acc), (qpos if trajectory else None)
+
+            (data, acc), traj = jax.lax.scan(chunk, (data0, acc0), (ctrl_seq.reshape(chunks, k, -1), *inputs))
+            return acc, data.qpos, (None if traj is None else traj.reshape(task.num_steps, -1))
 
         acc0 = jax.tree.map(lambda x: x[0], self._initial_acc(1, env.box_height))
         acc, final_qpos, traj = jax.vmap(member, in_axes=(0, None, 0))(ctrl, acc0, edited)

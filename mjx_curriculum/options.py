@@ -93,6 +93,11 @@ class FitnessOptions:
         the population times ``episodes``: put every rollout on the population
         axis rather than in a ``vmap`` of your own around the fitness, or Warp
         reports a contact overflow. The native backend ignores it.
+      warp_chunk: Warp: control steps per call into Warp's kernels (the largest
+        divisor of the episode's steps up to this). Each call stages every
+        buffer of a step from the host, about 1 ms whatever the population, and
+        then replays one CUDA graph for all its steps. Changes speed only: the
+        states are the same bits for any value (tests/test_warp.py).
     """
 
     sample: Literal["knots", "every_step"] = "knots"
@@ -119,6 +124,7 @@ class FitnessOptions:
     robust_gate: bool = False
     gradient_window: int | None = None
     mjx_impl: Literal["jax", "warp"] = "jax"
+    warp_chunk: int = 50
 
     def __post_init__(self):
         if self.sample not in ("knots", "every_step"):
@@ -162,5 +168,7 @@ class FitnessOptions:
             raise ValueError(f"gradient_window must be an integer >= 1 or None, got {self.gradient_window!r}")
         if self.mjx_impl not in MJX_IMPLS:
             raise ValueError(f"mjx_impl must be one of {MJX_IMPLS}, got {self.mjx_impl!r}")
+        if not isinstance(self.warp_chunk, int) or self.warp_chunk < 1:
+            raise ValueError(f"warp_chunk must be an integer >= 1, got {self.warp_chunk!r}")
         if self.mjx_impl == "warp" and self.gradient_window is not None:
             raise ValueError("mjx_impl='warp' has no gradient: gradient_window needs mjx_impl='jax'")

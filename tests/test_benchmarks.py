@@ -51,9 +51,14 @@ def test_throughput_tiny_warp(tmp_path, capsys):
     if not _warp.available():
         assert throughput.main(args) == 2 and "warp-lang" in capsys.readouterr().err
         return
-    assert throughput.main(args) == 0
-    row = json.loads((tmp_path / "w.json").read_text())["rows"][0]
-    assert row["backend"] == "mjx-warp" and row["mjx_impl"] == "warp" and row["steps_per_s"] > 0
+    assert throughput.main([*args, "--warp-chunks", "0"]) == 2
+    assert "--warp-chunks must be >= 1" in capsys.readouterr().err
+    # 0.02 s of the cheetah is 4 control steps: a chunk of 3 becomes 2, the largest divisor up to 3.
+    assert throughput.main([*args, "--warp-chunks", "1", "3"]) == 0
+    rows = json.loads((tmp_path / "w.json").read_text())["rows"]
+    assert [r["warp_chunk"] for r in rows] == [1, 2]
+    for row in rows:
+        assert row["backend"] == "mjx-warp" and row["mjx_impl"] == "warp" and row["steps_per_s"] > 0
 
 
 def test_time_to_solve_tiny(tmp_path):

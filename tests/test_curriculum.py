@@ -748,9 +748,11 @@ def test_fingerprint_leaves_out_options_at_their_old_defaults(tmp_path, tiny_tas
     # Not hashed at any value: it acts only where a run would end, so a resume may raise it.
     mc.run_curriculum(tiny_task, dataclasses.replace(config, backtrack=2), checkpoint_dir=tmp_path / "c")
     assert "backtrack" not in seen[-1]
-    warp = dataclasses.replace(config, fitness_options=mc.FitnessOptions(mjx_impl="warp"))
+    warp = dataclasses.replace(config, fitness_options=mc.FitnessOptions(mjx_impl="warp", warp_chunk=7))
     mc.run_curriculum(tiny_task, warp, checkpoint_dir=tmp_path / "b")
     assert seen[-1]["fitness_options"]["mjx_impl"] == "warp"
+    # Speed only (the same states for any value): never hashed, so a resume may change it.
+    assert "warp_chunk" not in seen[-1]["fitness_options"]
 
 
 def _validate_metrics(task, result) -> None:

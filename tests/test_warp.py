@@ -13,6 +13,7 @@ import pytest
 
 import mjx_curriculum as mc
 from mjx_curriculum import _native, _warp
+from mjx_curriculum._mjx import mjx
 
 needs_warp = pytest.mark.skipif(not _warp.available(), reason="warp-lang is not installed")
 
@@ -116,6 +117,62 @@ def test_warp_perturbed_episodes_are_each_episode(short_laikago):
     for r in range(2):
         env = jax.tree.map(lambda x, r=r: x[r], ep.envs)
         np.testing.assert_allclose(ep.utility[r], single(knots, env).utility, rtol=1e-5)
+
+
+def _warp_model_and_data(task, env, worlds):
+    model = mc.tasks.with_env(_warp.model(task.mj_model), env, task)
+    data = _warp.data(task.mj_model, worlds).replace(
+        qpos=jnp.asarray(task.home_qpos, jnp.float32), ctrl=jnp.asarray(task.home_ctrl, jnp.float32)
+    )
+    return model, data
+
+
+@needs_warp
+def test_warp_chunks_are_mjx_steps(short_laikago):
+    # K control steps in one call into Warp are K rounds of MJX's own mjx.step: on the CPU, the
+    # same bits, for the fitness's chunks of 50 and 1 and for the one-world call.
+    task, env = short_laikago, mc.EnvParams(box_height=0.2, friction_scale=0.8)
+    knots = calm_knots(jax.random.PRNGKey(7), 3, task)
+    runs = {}
+    for chunk in (50, 1):
+        fitness = mc.make_fitness(task, 20, "mjx", mjx_impl="warp", warp_chunk=chunk)
+        assert fitness.warp_chunk == chunk
+        runs[chunk] = jax.jit(functools.partial(fitness.metrics, trajectory=True))(knots, env)
+    # The controls the rollouts were given: decoded again, they could differ in their last bits.
+    ctrl = runs[1].controls
+    np.testing.assert_array_equal(runs[50].controls, ctrl)
+    model, data = _warp_model_and_data(task, env, 3)
+
+    def mjx_steps(u_seq):
+        def step(d, u):
+            d = mjx.step(model, d.replace(ctrl=u))
+            return d, d.qpos
+
+        return jax.lax.scan(step, data, u_seq)[1]
+
+    ref = np.asarray(jax.jit(jax.vmap(mjx_steps))(ctrl))
+    for chunk, m in runs.items():
+        np.testing.assert_array_equal(np.asarray(m.trajectory[:, 1:]), ref, err_msg=f"chunk {chunk}")
+    np.testing.assert_array_equal(runs[50].utility, runs[1].utility)
+    # One world, outside any vmap, two physics steps per control step.
+    model, data = _warp_model_and_data(task, env, 1)
+    d, qpos, qvel = jax.jit(functools.partial(_warp.steps, substeps=2))(model, data, ctrl[0, :5])
+    assert qpos.shape == (5, task.mj_model.nq) and qvel.shape == (5, task.mj_model.nv)
+    want = data
+    for i in range(5):
+        want = mjx.step(model, mjx.step(model, want.replace(ctrl=ctrl[0, i])))
+        np.testing.assert_array_equal(qpos[i], want.qpos)
+        np.testing.assert_array_equal(qvel[i], want.qvel)
+    np.testing.assert_array_equal(d.qpos, want.qpos)
+
+
+def test_warp_chunk_divides_the_episode(short_laikago, short_cheetah):
+    assert short_laikago.num_steps == 200 and short_cheetah.num_steps == 80
+    for task, chunk, want in ((short_laikago, 50, 50), (short_cheetah, 50, 40), (short_laikago, 7, 5)):
+        fitness = mc.make_fitness(task, 20, "native", warp_chunk=chunk)
+        assert fitness.warp_chunk == want
+    with pytest.raises(ValueError, match="warp_chunk must be an integer >= 1"):
+        mc.FitnessOptions(warp_chunk=0)
 
 
 def test_env_model_fields_are_what_with_env_edits(short_laikago):
