@@ -170,7 +170,7 @@ def plot(rows: list[dict], path: Path) -> None:
             [r["population"] for r in sel],
             [r["steps_per_s"] for r in sel],
             "o-",
-            label=f"{k[0]} / {k[1]}" + (f" ({k[2]} steps a call)" if k[2] else ""),
+            label=f"{k[0]} / {k[1]}" + (f" ({k[2]} step{'s' if k[2] > 1 else ''} a call)" if k[2] else ""),
         )
     ax.set_xlabel("population")
     ax.set_ylabel("env-steps / s")

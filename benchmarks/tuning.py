@@ -70,6 +70,8 @@ VARIANTS: dict[str, tuple[dict, dict]] = {
     "unroll2": ({}, {"unroll": 2}),
     "unroll4": ({}, {"unroll": 4}),
     "unroll8": ({}, {"unroll": 8}),
+    "unroll10": ({}, {"unroll": 10}),
+    "unroll50": ({}, {"unroll": 50}),
     "condim1_it4_ls4": ({"failure_condim": 1, "iterations": 4, "ls_iterations": 4}, {}),
     "condim1_it2_ls4": ({"failure_condim": 1, "iterations": 2, "ls_iterations": 4}, {}),
 }

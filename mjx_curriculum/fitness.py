@@ -493,7 +493,7 @@ class Fitness:
                 data, acc = carry
                 u, w, win = inputs
                 data, qpos, qvel = _warp.steps(m, data, u, task.n_substeps)
-                acc, _ = jax.lax.scan(update, acc, (qpos, qvel, w, win))
+                acc, _ = jax.lax.scan(update, acc, (qpos, qvel, w, win), unroll=self.options.unroll)
                 return (data, acc), (qpos if trajectory else None)
 
             (data, acc), traj = jax.lax.scan(chunk, (data0, acc0), (ctrl_seq.reshape(chunks, k, -1), *inputs))

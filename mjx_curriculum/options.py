@@ -67,8 +67,9 @@ class FitnessOptions:
         loop is a ``while_loop`` otherwise, which reverse mode cannot differentiate.
       ls_iterations: override the model's line-search iterations.
       unroll: physics steps per iteration of the MJX time scan (``lax.scan``'s
-        ``unroll``); changes speed only, never the result's values beyond
-        float rounding.
+        ``unroll``; with Warp, states scored per iteration of the scan over each
+        chunk); changes speed only, never the result's values beyond float
+        rounding.
       episodes: R, perturbed episodes per member (``mjx_curriculum.robust``);
         1 with no noise is the paper's single nominal episode.
       height_noise: box height perturbation, m (uniform in +-this).
