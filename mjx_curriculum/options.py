@@ -98,7 +98,9 @@ class FitnessOptions:
         divisor of the episode's steps up to this). Each call stages every
         buffer of a step from the host, about 1 ms whatever the population, and
         then replays one CUDA graph for all its steps. Changes speed only: the
-        states are the same bits for any value (tests/test_warp.py).
+        states are the same bits for any value on the CPU (tests/test_warp.py);
+        on a GPU, whose Warp kernels are not bitwise repeatable from one call to
+        the next, the same to float32 rounding.
     """
 
     sample: Literal["knots", "every_step"] = "knots"

@@ -127,6 +127,16 @@ def _warp_model_and_data(task, env, worlds):
     return model, data
 
 
+def _assert_same_states(actual, desired, err_msg="", atol=1e-5):
+    # The same bits on the CPU. Warp's GPU kernels are not bitwise repeatable (item 33 of
+    # benchmarks/NOTES.md: the same knots evaluated twice differ), so there: float32 rounding, as
+    # on one H100, where 0.4 s of these calm controls differed by up to 1.8e-7.
+    if jax.default_backend() == "cpu":
+        np.testing.assert_array_equal(actual, desired, err_msg=err_msg)
+    else:
+        np.testing.assert_allclose(actual, desired, rtol=0, atol=atol, err_msg=err_msg)
+
+
 @needs_warp
 def test_warp_chunks_are_mjx_steps(short_laikago):
     # K control steps in one call into Warp are K rounds of MJX's own mjx.step: on the CPU, the
@@ -152,8 +162,8 @@ def test_warp_chunks_are_mjx_steps(short_laikago):
 
     ref = np.asarray(jax.jit(jax.vmap(mjx_steps))(ctrl))
     for chunk, m in runs.items():
-        np.testing.assert_array_equal(np.asarray(m.trajectory[:, 1:]), ref, err_msg=f"chunk {chunk}")
-    np.testing.assert_array_equal(runs[50].utility, runs[1].utility)
+        _assert_same_states(np.asarray(m.trajectory[:, 1:]), ref, err_msg=f"chunk {chunk}")
+    _assert_same_states(runs[50].utility, runs[1].utility, atol=1e-4)
     # One world, outside any vmap, two physics steps per control step.
     model, data = _warp_model_and_data(task, env, 1)
     d, qpos, qvel = jax.jit(functools.partial(_warp.steps, substeps=2))(model, data, ctrl[0, :5])
@@ -161,9 +171,9 @@ def test_warp_chunks_are_mjx_steps(short_laikago):
     want = data
     for i in range(5):
         want = mjx.step(model, mjx.step(model, want.replace(ctrl=ctrl[0, i])))
-        np.testing.assert_array_equal(qpos[i], want.qpos)
-        np.testing.assert_array_equal(qvel[i], want.qvel)
-    np.testing.assert_array_equal(d.qpos, want.qpos)
+        _assert_same_states(qpos[i], want.qpos)
+        _assert_same_states(qvel[i], want.qvel)
+    _assert_same_states(d.qpos, want.qpos)
 
 
 def test_warp_chunk_divides_the_episode(short_laikago, short_cheetah):
