@@ -7,6 +7,8 @@ import pytest
 import mjx_curriculum as mc
 from benchmarks import throughput, time_to_solve
 
+RESULTS = Path(__file__).resolve().parent.parent / "benchmarks" / "results"
+
 
 def test_throughput_tiny(tmp_path):
     out = tmp_path / "t.json"
@@ -492,3 +494,42 @@ def test_end_pose_names_what_touches_the_box_at_the_end(tmp_path, capsys, monkey
     ):
         assert end_pose.main([*bad, "--out", str(out)]) == 2, bad
         assert capsys.readouterr().err.startswith("error: ")
+
+
+@pytest.mark.parametrize(
+    ("name", "card", "quoted"),
+    [
+        # (warp_chunk or backend, population) -> env-steps/s as benchmarks/results/README.md quotes it
+        (
+            "throughput_laikago_warp_chunks_h100",
+            "H100",
+            {(1, 4096): 2.95e6, (50, 4096): 5.21e6, ("native", 4096): 7.09e5},
+        ),
+        (
+            "throughput_laikago_warp_chunks_h200",
+            "H200",
+            {
+                (1, 4096): 3.09e6,
+                (50, 4096): 5.31e6,
+                (50, 16384): 1.10e7,
+                (100, 4096): 5.35e6,
+                ("native", 4096): 7.70e5,
+            },
+        ),
+    ],
+)
+def test_recorded_warp_chunk_throughput_is_as_quoted(name, card, quoted):
+    # The records behind the README's throughput numbers: one run each, every row on the named card
+    # (native rows on its host), and the quoted numbers are theirs to three figures.
+    data = json.loads((RESULTS / f"{name}.json").read_text())
+    assert card in data["machine"]["device_kind"]
+    rows = {(r["warp_chunk"] or r["backend"], r["population"]): r for r in data["rows"]}
+    for key, value in quoted.items():
+        assert float(f"{rows[key]['steps_per_s']:.3g}") == value, key
+    for r in data["rows"]:
+        assert r["num_steps"] == 2000 and r["task"] == "laikago_jump"
+        assert (card in r["device_kind"]) == (r["backend"] == "mjx-warp")
+    # Fewer calls into Warp never ran slower in these records.
+    for pop in {p for _, p in rows}:
+        chunked = [rows[(k, pop)]["steps_per_s"] for k in (1, 50, 100) if (k, pop) in rows]
+        assert chunked == sorted(chunked)
