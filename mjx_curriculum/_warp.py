@@ -9,10 +9,10 @@ implementation runs it as XLA ops. Selected by ``FitnessOptions(mjx_impl="warp")
   implementation's own (every collision pair's largest contact count, and the constraint rows
   those contacts and the joint limits make), so no contact is ever dropped for want of room.
 - On a GPU the kernels of a step are replayed as one staged CUDA graph (``graph_mode``).
-- :func:`steps` runs several control steps in one call into Warp. Every call stages all of the
-  step's buffers (about 200 copies set up from Python, about 1 ms on the host whatever the
-  population) before its graph replays; MJX's own ``mjx.step`` pays that for every physics step,
-  which at a few thousand worlds costs more than the physics (``benchmarks/NOTES.md`` item 62).
+- :func:`steps` runs several control steps in one call into Warp. Every call first points the
+  staged graph's copies at each of the step's buffers, from Python, and copies them; MJX's own
+  ``mjx.step`` pays that for every physics step: about half a millisecond a call at 4096 worlds on
+  an H200, most of it whatever the population (``benchmarks/NOTES.md`` item 62).
 - The scenes run fewer solver iterations than MuJoCo's default on purpose (``Task.solver``);
   Warp's notice for each step that reaches the limit is turned off, its notices of buffer
   overflows are kept.

@@ -96,8 +96,8 @@ class FitnessOptions:
         reports a contact overflow. The native backend ignores it.
       warp_chunk: Warp: control steps per call into Warp's kernels (the largest
         divisor of the episode's steps up to this). Each call stages every
-        buffer of a step from the host, about 1 ms whatever the population, and
-        then replays one CUDA graph for all its steps. Changes speed only: the
+        buffer of a step (about half a millisecond at 4096 worlds, most of it
+        whatever the population), then replays one CUDA graph for all its steps. Changes speed only: the
         states are the same bits for any value on the CPU (tests/test_warp.py);
         on a GPU, whose Warp kernels are not bitwise repeatable from one call to
         the next, the same to float32 rounding.
