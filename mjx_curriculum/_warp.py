@@ -29,10 +29,11 @@ import io
 import jax
 import jax.numpy as jnp
 import mujoco
+import numpy as np
 
 from mjx_curriculum._mjx import mjx
 
-__all__ = ["available", "check_available", "data", "model", "steps"]
+__all__ = ["available", "check_available", "data", "model", "steps", "with_static_geoms"]
 
 
 def available() -> bool:
@@ -68,6 +69,18 @@ def model(mj_model: mujoco.MjModel) -> mjx.Model:
         m = mjx.put_model(mj_model, impl="warp", graph_mode=mode)
     warn = int(m.opt._impl.warn_overflow) & ~int(overflow.ITERATIONS | overflow.LS_ITERATIONS)
     return m.replace(opt=m.opt.replace(_impl=m.opt._impl.replace(warn_overflow=warn)))
+
+
+def with_static_geoms(model: mjx.Model, data: mjx.Data) -> mjx.Data:
+    """``data`` with the world body's geoms where ``model`` puts them (the box ``with_env`` moved).
+
+    MuJoCo Warp's kinematics never moves the geoms of the world body: their world positions stay
+    those ``make_data`` took from the compiled model, whatever a traced edit of ``geom_pos`` says
+    (C MuJoCo and MJX's JAX implementation recompute them every step). The world body sits at the
+    origin unrotated, so a world geom's world position is its ``geom_pos``.
+    """
+    static = np.flatnonzero(np.asarray(model.geom_bodyid) == 0)
+    return data.replace(geom_xpos=data.geom_xpos.at[static].set(model.geom_pos[static]))
 
 
 @functools.cache

@@ -464,8 +464,11 @@ class Fitness:
         # Contact room for every world of the call: the R episodes are vmapped around this (a
         # caller's own vmap around the fitness is not counted: Warp would report an overflow).
         data0 = _warp.data(task.mj_model, ctrl.shape[0] * robust.rollouts_per_member(self.options))
-        data0 = data0.replace(
-            qpos=jnp.asarray(task.home_qpos, jnp.float32), ctrl=jnp.asarray(task.home_ctrl, jnp.float32)
+        data0 = _warp.with_static_geoms(
+            model,
+            data0.replace(
+                qpos=jnp.asarray(task.home_qpos, jnp.float32), ctrl=jnp.asarray(task.home_ctrl, jnp.float32)
+            ),
         )
         k = self.warp_chunk
         chunks = task.num_steps // k

@@ -505,7 +505,10 @@ def with_box_height(model: mjx.Model, height: jax.Array | float, task: Task | No
     half = jnp.maximum(h, C.MIN_BOX_THICKNESS) / 2
     size = model.geom_size[box].at[2].set(half)
     pos = model.geom_pos[box].at[2].set(h - half)
-    aabb = model.geom_aabb[box].at[3:].set(size).at[:3].set(0.0)
+    # The box's bounding box in the geom's frame: centre 0, half-sizes. MJX's JAX implementation keeps
+    # C MuJoCo's 6 numbers a geom, its Warp one rows of (centre, half-size); Warp's broadphase culls
+    # every contact of a geom whose bounding box is wrong, so both layouts are written.
+    aabb = jnp.concatenate([jnp.zeros_like(size), size]).reshape(model.geom_aabb[box].shape)
     return model.replace(
         geom_size=model.geom_size.at[box].set(size),
         geom_pos=model.geom_pos.at[box].set(pos),

@@ -119,12 +119,64 @@ def test_warp_perturbed_episodes_are_each_episode(short_laikago):
         np.testing.assert_allclose(ep.utility[r], single(knots, env).utility, rtol=1e-5)
 
 
-def _warp_model_and_data(task, env, worlds):
+def _warp_model_and_data(task, env, worlds, qpos=None):
     model = mc.tasks.with_env(_warp.model(task.mj_model), env, task)
+    qpos = task.home_qpos if qpos is None else qpos
     data = _warp.data(task.mj_model, worlds).replace(
-        qpos=jnp.asarray(task.home_qpos, jnp.float32), ctrl=jnp.asarray(task.home_ctrl, jnp.float32)
+        qpos=jnp.asarray(qpos, jnp.float32), ctrl=jnp.asarray(task.home_ctrl, jnp.float32)
     )
-    return model, data
+    return model, _warp.with_static_geoms(model, data)
+
+
+@needs_warp
+@pytest.mark.parametrize("height", [0.0, 0.4])
+def test_warp_robot_stands_on_the_box(short_laikago, height):
+    # Set down 1 cm above the box's top, the robot stands on it in Warp as in MJX's JAX
+    # implementation. Warp's kinematics never moves the world's geoms, and its broadphase reads
+    # the bounding box in its own layout: with either left as compiled, the robot fell through
+    # the resized box to the floor (about 0.47 m) on every box height.
+    task, env = short_laikago, mc.EnvParams(box_height=height)
+    qpos = np.array(task.home_qpos)
+    qpos[0] = float(task.mj_model.geom_pos[task._ids["box"], 0])  # over the box's middle
+    qpos[2] += height + 0.01
+    ctrl = jnp.asarray(np.tile(task.home_ctrl, (100, 1)), jnp.float32)
+    model, data = _warp_model_and_data(task, env, 1, qpos)
+    data, warp_qpos, _ = jax.jit(functools.partial(_warp.steps, substeps=task.n_substeps))(model, data, ctrl)
+    box = task._ids["box"]
+    np.testing.assert_array_equal(data.geom_xpos[box], model.geom_pos[box])
+
+    jax_model = mc.tasks.with_env(task.mjx_model, env, task)
+
+    def step(d, u):
+        d = d.replace(ctrl=u)
+        for _ in range(task.n_substeps):
+            d = mjx.step(jax_model, d)
+        return d, d.qpos
+
+    jax_data = mjx.make_data(task.mjx_model).replace(qpos=jnp.asarray(qpos, jnp.float32))
+    jax_qpos = jax.jit(lambda d: jax.lax.scan(step, d, ctrl)[1])(jax_data)
+    assert float(jnp.min(warp_qpos[:, 2])) > height + 0.4  # standing on the box's top
+    # The two implementations' trunk heights differ by up to 3 mm here (its slide along the top, by
+    # up to 1.4 cm, is left out: not what this test is about).
+    np.testing.assert_allclose(np.asarray(warp_qpos[:, 2]), np.asarray(jax_qpos[:, 2]), atol=1e-2)
+
+
+@needs_warp
+def test_warp_fitness_places_the_box(short_laikago, monkeypatch):
+    # The fitness's Warp rollout starts from data whose box is where the edited model puts it.
+    box, seen = short_laikago._ids["box"], []
+    real = _warp.with_static_geoms
+
+    def spy(model, data):
+        out = real(model, data)
+        jax.debug.callback(lambda xpos: seen.append(np.asarray(xpos)), out.geom_xpos[box])
+        return out
+
+    monkeypatch.setattr(_warp, "with_static_geoms", spy)
+    fitness = mc.make_fitness(short_laikago, 20, "mjx", mjx_impl="warp")
+    jax.block_until_ready(jax.jit(fitness.metrics)(jnp.zeros((2, 20, 6)), mc.EnvParams(box_height=0.3)))
+    centre = short_laikago.mj_model.geom_pos[box]
+    np.testing.assert_allclose(seen[0], [centre[0], centre[1], 0.15], atol=1e-6)  # top at 0.3 m
 
 
 def _assert_same_states(actual, desired, err_msg="", atol=1e-5):
