@@ -9,6 +9,8 @@ implementation runs it as XLA ops. Selected by ``FitnessOptions(mjx_impl="warp")
   implementation's own (every collision pair's largest contact count, and the constraint rows
   those contacts and the joint limits make), so no contact is ever dropped for want of room.
 - On a GPU the kernels of a step are replayed as one staged CUDA graph (``graph_mode``).
+- Warp's kinematics never moves the world body's geoms: :func:`with_static_geoms` puts them where
+  an edited model (the resized box) has them, in the data a rollout starts from.
 - :func:`steps` runs several control steps in one call into Warp. Every call first points the
   staged graph's copies at each of the step's buffers, from Python, and copies them; MJX's own
   ``mjx.step`` pays that for every physics step: about half a millisecond a call at 4096 worlds on
