@@ -162,6 +162,27 @@ def test_warp_robot_stands_on_the_box(short_laikago, height):
 
 
 @needs_warp
+def test_warp_box_heights_under_a_vmap(short_laikago):
+    # Two worlds in one call, each with its own box (as the perturbed episodes' height noise makes
+    # them): set down on each, the robot stands on its own world's box.
+    task, heights = short_laikago, jnp.array([0.0, 0.4])
+    ctrl = jnp.asarray(np.tile(task.home_ctrl, (25, 1)), jnp.float32)
+    base = _warp.data(task.mj_model, 2).replace(ctrl=jnp.asarray(task.home_ctrl, jnp.float32))
+
+    def world(h):
+        model = mc.tasks.with_env(_warp.model(task.mj_model), mc.EnvParams(box_height=h), task)
+        qpos = jnp.asarray(task.home_qpos, jnp.float32)
+        qpos = qpos.at[0].set(float(task.mj_model.geom_pos[task._ids["box"], 0])).at[2].add(h + 0.01)
+        data = _warp.with_static_geoms(model, base.replace(qpos=qpos))
+        return _warp.steps(model, data, ctrl, task.n_substeps)[1][:, 2]
+
+    z = np.asarray(jax.jit(jax.vmap(world))(heights))
+    assert z.shape == (2, 25)
+    assert np.all(z[0] < 0.6) and np.all(z[1] > 0.8), z[:, -1]
+    np.testing.assert_allclose(z[1] - z[0], 0.4, atol=5e-3)
+
+
+@needs_warp
 def test_warp_fitness_places_the_box(short_laikago, monkeypatch):
     # The fitness's Warp rollout starts from data whose box is where the edited model puts it.
     box, seen = short_laikago._ids["box"], []
