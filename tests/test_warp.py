@@ -128,6 +128,12 @@ def _warp_model_and_data(task, env, worlds, qpos=None):
     return model, _warp.with_static_geoms(model, data)
 
 
+def _over_the_box(task, height):
+    """The home pose over the box's middle, its feet 1 cm above a box ``height`` (m, may be traced) tall."""
+    qpos = jnp.asarray(task.home_qpos, jnp.float32)
+    return qpos.at[0].set(float(task.mj_model.geom_pos[task._ids["box"], 0])).at[2].add(height + 0.01)
+
+
 @needs_warp
 @pytest.mark.parametrize("height", [0.0, 0.4])
 def test_warp_robot_stands_on_the_box(short_laikago, height):
@@ -136,9 +142,7 @@ def test_warp_robot_stands_on_the_box(short_laikago, height):
     # the bounding box in its own layout: with either left as compiled, the robot fell through
     # the resized box to the floor (about 0.47 m) on every box height.
     task, env = short_laikago, mc.EnvParams(box_height=height)
-    qpos = np.array(task.home_qpos)
-    qpos[0] = float(task.mj_model.geom_pos[task._ids["box"], 0])  # over the box's middle
-    qpos[2] += height + 0.01
+    qpos = _over_the_box(task, height)
     ctrl = jnp.asarray(np.tile(task.home_ctrl, (100, 1)), jnp.float32)
     model, data = _warp_model_and_data(task, env, 1, qpos)
     data, warp_qpos, _ = jax.jit(functools.partial(_warp.steps, substeps=task.n_substeps))(model, data, ctrl)
@@ -171,9 +175,7 @@ def test_warp_box_heights_under_a_vmap(short_laikago):
 
     def world(h):
         model = mc.tasks.with_env(_warp.model(task.mj_model), mc.EnvParams(box_height=h), task)
-        qpos = jnp.asarray(task.home_qpos, jnp.float32)
-        qpos = qpos.at[0].set(float(task.mj_model.geom_pos[task._ids["box"], 0])).at[2].add(h + 0.01)
-        data = _warp.with_static_geoms(model, base.replace(qpos=qpos))
+        data = _warp.with_static_geoms(model, base.replace(qpos=_over_the_box(task, h)))
         return _warp.steps(model, data, ctrl, task.n_substeps)[1][:, 2]
 
     z = np.asarray(jax.jit(jax.vmap(world))(heights))
