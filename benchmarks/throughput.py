@@ -10,7 +10,9 @@ Backends: ``mjx`` (MJX's JAX implementation), ``mjx-warp`` (the MJX backend with
 For every (task, backend, population): compile time apart from the run (AOT
 ``lower().compile()``), one warm-up call, then the median of ``--repeats``
 timed calls with ``block_until_ready``. Writes JSON (machine, versions, options,
-one row per measurement) and a log-log plot of steps/s against population.
+one row per measurement, ``complete``) and a log-log plot of steps/s against
+population. The JSON is rewritten after every row, ``complete`` false until the
+last: a run stopped part-way keeps the rows it measured.
 Benchmarks assert nothing; CI runs a tiny setting so this keeps working.
 """
 
@@ -33,6 +35,17 @@ import mjx_curriculum as mc
 from mjx_curriculum import _native, _warp, sharding
 
 
+def _cpu_model() -> str | None:
+    # The native rows depend on the host's cores, which differ between hosts of one card type.
+    try:
+        for line in Path("/proc/cpuinfo").read_text().splitlines():
+            if line.startswith("model name"):
+                return line.split(":", 1)[1].strip()
+    except OSError:
+        pass
+    return platform.processor() or None
+
+
 def machine_info() -> dict:
     dev = jax.devices()[0]
     import mujoco
@@ -42,6 +55,7 @@ def machine_info() -> dict:
         "platform": dev.platform,
         "device_count": jax.device_count(),
         "cpu_count": os.cpu_count(),
+        "cpu_model": _cpu_model(),
         "native_threads": _native.num_threads(),
         "python": platform.python_version(),
         "jax": jax.__version__,
@@ -54,6 +68,13 @@ def write_result(out: Path, result: dict, indent: int = 1) -> None:
     out.parent.mkdir(parents=True, exist_ok=True)
     out.write_text(json.dumps(result, indent=indent))
     print(f"wrote {out}")
+
+
+def _save(out: Path, result: dict) -> None:
+    # Through a temporary file, so that a stop mid-write leaves the last whole file.
+    tmp = out.with_name(out.name + ".tmp")
+    tmp.write_text(json.dumps(result, indent=2))
+    tmp.replace(out)
 
 
 def peak_memory() -> int | None:
@@ -257,6 +278,19 @@ def main(argv=None) -> int:
         )
         return 2
     rows = []
+    result = {
+        "machine": machine_info(),
+        "options": {
+            "num_points": args.num_points,
+            "height": args.height,
+            "repeats": args.repeats,
+            "duration": args.duration,
+            "warp_chunks": args.warp_chunks,
+        },
+        "complete": False,
+        "rows": rows,
+    }
+    args.out.parent.mkdir(parents=True, exist_ok=True)
     print(f"{'task':<18} {'backend':<8} {'dev':>3} {'pop':>6} {'steps/s':>12} {'s/gen':>9} {'compile s':>9}")
     for task in tasks:
         for backend in args.backends:
@@ -280,20 +314,11 @@ def main(argv=None) -> int:
                             f"{row['compile_s']:>9.1f}",
                             flush=True,
                         )
+                        # Each row is saved as it comes: a run stopped by a time limit keeps its rows.
+                        _save(args.out, result)
     add_scaling(rows)
-    args.out.parent.mkdir(parents=True, exist_ok=True)
-    result = {
-        "machine": machine_info(),
-        "options": {
-            "num_points": args.num_points,
-            "height": args.height,
-            "repeats": args.repeats,
-            "duration": args.duration,
-            "warp_chunks": args.warp_chunks,
-        },
-        "rows": rows,
-    }
-    args.out.write_text(json.dumps(result, indent=2))
+    result["complete"] = True
+    _save(args.out, result)
     plot(rows, args.out.with_suffix(".png"))
     print(f"wrote {args.out} and {args.out.with_suffix('.png')}")
     return 0

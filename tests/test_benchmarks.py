@@ -42,7 +42,29 @@ def test_throughput_tiny(tmp_path):
     ]:
         assert key in row
     assert row["steps_per_s"] > 0 and data["machine"]["cpu_count"] >= 1
-    assert out.with_suffix(".png").is_file()
+    assert data["complete"] is True and "cpu_model" in data["machine"]
+    assert out.with_suffix(".png").is_file() and not out.with_name("t.json.tmp").exists()
+
+
+def test_throughput_keeps_rows_of_a_stopped_run(tmp_path, monkeypatch):
+    # A time limit that stops the run at its second row leaves the first row on disk.
+    out = tmp_path / "t.json"
+    calls = []
+    real = throughput.measure
+
+    def measure(*args, **kwargs):
+        calls.append(args)
+        if len(calls) == 2:
+            raise KeyboardInterrupt
+        return real(*args, **kwargs)
+
+    monkeypatch.setattr(throughput, "measure", measure)
+    args = ["--tasks", "half_cheetah_jump", "--populations", "2", "3", "--backends", "native"]
+    with pytest.raises(KeyboardInterrupt):
+        throughput.main([*args, "--duration", "0.02", "--repeats", "1", "--out", str(out)])
+    data = json.loads(out.read_text())
+    assert data["complete"] is False
+    assert [r["population"] for r in data["rows"]] == [2]
 
 
 def test_throughput_tiny_warp(tmp_path, capsys):
@@ -499,7 +521,14 @@ def test_end_pose_names_what_touches_the_box_at_the_end(tmp_path, capsys, monkey
 @pytest.mark.parametrize(
     ("name", "card", "quoted"),
     [
-        # (warp_chunk or backend, population) -> env-steps/s as benchmarks/results/README.md quotes it
+        # (warp_chunk or backend, population) -> env-steps/s as benchmarks/results/README.md quotes it.
+        # The box in Warp's collisions (the fix of benchmarks/NOTES.md item 63): the record of now.
+        (
+            "throughput_laikago_warp_chunks_h100_box_fixed",
+            "H100",
+            {(1, 4096): 2.93e6, (50, 4096): 5.15e6, ("native", 4096): 3.82e5},
+        ),
+        # Before that fix, kept as the history the docs quote.
         (
             "throughput_laikago_warp_chunks_h100",
             "H100",
