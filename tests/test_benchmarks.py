@@ -85,6 +85,35 @@ def test_throughput_tiny_warp(tmp_path, capsys):
         assert row["backend"] == "mjx-warp" and row["mjx_impl"] == "warp" and row["steps_per_s"] > 0
 
 
+def test_solver_convergence_tiny(tmp_path, capsys):
+    from benchmarks import solver_convergence
+
+    out = tmp_path / "c.json"
+    spec = (
+        str(RESULTS / "laikago_cpu_native_256_0.325-0.40m_from_0.30m_knots.npz")
+        + ":curriculum_stage0_best_knots"
+    )
+    args = ["--knots", f"{spec}@0.325", f"{spec}@0.0", "--duration", "0.1", "--out", str(out)]
+    assert solver_convergence.main([*args, "--iterations", "20", "4"]) == 0
+    data = json.loads(out.read_text())
+    assert [(r["iterations"], r["height"]) for r in data["rows"]] == [
+        (4, 0.325),
+        (4, 0.0),
+        (20, 0.325),
+        (20, 0.0),
+    ]
+    assert data["options"]["iterations"] == [4, 20] and isinstance(data["unconverged"], list)
+    for bad, message in (
+        (["--knots", spec], "FILE.npz:KEY@HEIGHT"),
+        (["--knots", f"{spec}x@0.1"], "holds no"),
+        (["--knots", f"{spec}@0.9"], "outside"),
+        ([*args, "--iterations", "0"], ">= 1"),
+        ([*args, "--preset", "nope"], "--preset"),
+    ):
+        assert solver_convergence.main([*bad, "--out", str(out)]) == 2, bad
+        assert message in capsys.readouterr().err, bad
+
+
 def test_time_to_solve_tiny(tmp_path):
     out, plot = tmp_path / "s.json", tmp_path / "s.png"
     flags = "--heights 0.0 0.05 --duration 0.05 --no-check"

@@ -399,6 +399,28 @@ def _fast_preset_fitness(laikago):
     return task, mc.make_fitness(task, 20, "native", options=options)
 
 
+def test_c_mujoco_at_the_scenes_iterations_is_unconverged_on_the_box(laikago):
+    # benchmarks/results/solver_convergence_laikago_cpu.json (docs/RESULTS.md): the 25 mm chain's
+    # 0.325 m jump, found natively at the scene's 4 Newton iterations, succeeds there only. With the
+    # cap at 6 or 20 (C MuJoCo stops at its tolerance, so the two agree) the same knots fail.
+    task, fitness = _fast_preset_fitness(laikago)
+    knots = _result_knots(
+        "laikago_cpu_native_256_0.325-0.40m_from_0.30m_knots.npz", "curriculum_stage0_best_knots"
+    )
+    assert task.mj_model.opt.iterations == 4
+    assert bool(fitness.metrics(knots[None], 0.325).success[0])
+    options = fitness.options
+    converged = [
+        mc.make_fitness(task, 20, "native", options=dataclasses.replace(options, iterations=n)).metrics(
+            knots[None], 0.325
+        )
+        for n in (6, 20)
+    ]
+    assert not any(bool(m.success[0]) for m in converged)
+    assert float(converged[0].utility[0]) == float(converged[1].utility[0])
+    assert float(converged[0].utility[0]) < float(fitness.metrics(knots[None], 0.325).utility[0]) - 5.0
+
+
 def test_the_25mm_chain_jumps_succeed_on_their_own_boxes_under_the_fast_preset(laikago):
     # The run from the 0.30 m jump in 25 mm steps (docs/RESULTS.md): each stage's best passes the
     # fast preset's test (settled at the goal, upright, trunk on the box at most 0.1 s) on its box;
