@@ -191,8 +191,23 @@ def build_parser(task_name: str, description: str) -> argparse.ArgumentParser:
         default=False,
         help="count a stage (and the baseline) as solved only if its best also succeeds replayed in "
         "C MuJoCo (float64): an MJX run moves on only from jumps that MuJoCo's viewer shows "
-        "succeeding. One C rollout per look whose best succeeds; no effect on the native backend. "
+        "succeeding. One C rollout per look whose best succeeds; no effect on the native backend "
+        "unless --replay-iterations sets another solver cap. "
         "Refusals are counted in metrics.json (replay_refusals). Off by default",
+    )
+    p.add_argument(
+        "--replay-iterations",
+        type=int,
+        help="Newton iteration cap of C MuJoCo in the C replays (the check's and --replay-gate's); "
+        "default: the run's own (the scene's 4, which leave C MuJoCo unconverged on the Laikago's "
+        "box contacts where MJX at 4 is close to converged: docs/RESULTS.md); 20 is converged there. "
+        "With --replay-gate it also gates a native run",
+    )
+    p.add_argument(
+        "--solver-iterations",
+        type=int,
+        help="Newton iteration cap of the search's own physics, either backend (default: the "
+        "scene's 4); e.g. 20 for a native run on converged C MuJoCo",
     )
     p.add_argument(
         "--restart-patience",

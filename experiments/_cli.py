@@ -121,6 +121,7 @@ def resolve_config(args, task, mc):
         if args.stop_when_solved is not None
         else preset.get("stop_when_solved", False),
         "replay_gate": args.replay_gate,
+        "replay_iterations": args.replay_iterations,
         "checkpoint_every": args.checkpoint_every
         if args.checkpoint_every is not None
         else preset.get("checkpoint_every"),
@@ -208,6 +209,7 @@ def _fitness_options(args, mc, defaults):
         "robust_gate": args.robust_gate,
         "sample": args.sample,
         "mjx_impl": args.mjx_impl,
+        "iterations": args.solver_iterations,
     }
     fields.update({k: v for k, v in flags.items() if v is not None})
     try:
@@ -479,7 +481,13 @@ def main(task_name: str, description: str, argv=None) -> int:
         f"utility weights: position {fo.position_weight}, orientation {fo.orientation_weight}, "
         f"joints {fo.joint_weight}, final state +{fo.final_weight}, settle window +{fo.settle_weight}, tilt penalty {fo.tilt_penalty}, speed penalty {fo.speed_penalty}, contact penalty {fo.contact_penalty}, end box penalty {fo.end_box_penalty}; states sampled at {fo.sample}; sigma_max {config.sigma_max}; "
         f"stop when solved {config.stop_when_solved}"
-        + ("; success gated on the C replay" if config.replay_gate and config.backend == "mjx" else "")
+        + (
+            "; success gated on the C replay"
+            if config.replay_gate and (config.backend == "mjx" or config.replay_iterations is not None)
+            else ""
+        )
+        + (f"; C replays at {config.replay_iterations} solver iterations" if config.replay_iterations else "")
+        + (f"; solver iterations {fo.iterations}" if fo.iterations is not None else "")
         + f"; restart after {config.restart_patience} "
         f"stalled generations (a rise of more than {config.restart_tol}) from the "
         f"{config.restart_from}; retime up to {config.retime} knot intervals"

@@ -56,7 +56,7 @@ from mjx_curriculum import fitness as fitness_lib
 from mjx_curriculum import tasks as tasks_lib
 from mjx_curriculum.tasks import EnvParams, Task
 
-__all__ = ["CheckConfig", "height_sweep", "make_check", "replay_controls", "touching_box"]
+__all__ = ["CheckConfig", "height_sweep", "make_check", "replay_controls", "replay_options", "touching_box"]
 
 # Keeps the check's draws apart from the search's (seed-derived) episode keys.
 _KEY_SALT = 0x636865
@@ -98,12 +98,28 @@ class CheckConfig:
         return jax.random.fold_in(jax.random.fold_in(jax.random.PRNGKey(self.seed), _KEY_SALT), stage)
 
 
+def replay_options(
+    options: fitness_lib.FitnessOptions, iterations: int | None = None
+) -> fitness_lib.FitnessOptions:
+    """The options of a C MuJoCo replay: the run's, with the Newton cap ``iterations`` if given.
+
+    C MuJoCo's Newton solver stops at its tolerance, so a cap above what a step needs
+    changes nothing; on the Laikago's box contacts the scene's 4 are not enough (``docs/RESULTS.md``).
+    """
+    if iterations is None:
+        return options
+    if not isinstance(iterations, int) or isinstance(iterations, bool) or iterations < 1:
+        raise ValueError(f"replay iterations must be None or an integer >= 1, got {iterations!r}")
+    return dataclasses.replace(options, iterations=iterations)
+
+
 def make_check(
     task: Task,
     num_points: int,
     backend: str,
     options: fitness_lib.FitnessOptions,
     config: CheckConfig,
+    replay_iterations: int | None = None,
 ):
     """Build ``check(knots, env, stage) -> dict`` for one set of knots ``(N, action_dim)``.
 
@@ -114,6 +130,8 @@ def make_check(
       options: the run's utility options; their own episodes and noise are
         replaced by the check's.
       config: a :class:`CheckConfig`.
+      replay_iterations: the C replay's Newton iteration cap (:func:`replay_options`);
+        default the run's solver settings. The perturbed episodes keep the run's.
 
     Returns:
       A function whose dict (see ``docs/outputs.md``, ``check``) holds
@@ -131,7 +149,8 @@ def make_check(
     )
     replay = None
     if config.replay:
-        replay = jax.jit(fitness_lib.make_fitness(task, num_points, "native", options=nominal).metrics)
+        replayed = replay_options(nominal, replay_iterations)
+        replay = jax.jit(fitness_lib.make_fitness(task, num_points, "native", options=replayed).metrics)
     perturbed = None
     if config.episodes > 0:
         noisy = dataclasses.replace(

@@ -190,8 +190,16 @@ class CurriculumConfig:
         (the looks, the stage's result, a failed best's retimings, a polish's
         and a refinement's acceptance) is gated; the search's own ranking is
         not. Costs one C rollout per look whose best succeeds on the run's
-        backend. A no-op on the native backend, whose scores are that replay.
-        Off by default; refusals are counted in each stage's ``replay_refusals``.
+        backend. A no-op on the native backend, whose scores are that replay,
+        unless ``replay_iterations`` is set. Off by default; refusals are
+        counted in each stage's ``replay_refusals``.
+      replay_iterations: the Newton iteration cap of C MuJoCo in the replays
+        (the gate's and the check's); default none: the run's own solver
+        settings (the scene's, or ``fitness_options.iterations``). On the
+        Laikago's box contacts the scene's 4 leave C MuJoCo unconverged, where
+        MJX at 4 is close to converged; 20 is converged there
+        (``docs/RESULTS.md``). With the gate on, it is part of the checkpoint
+        fingerprint; unset, older run folders resume.
       check: a :class:`~mjx_curriculum.check.CheckConfig`: each stage's best
         (and the baseline's) is replayed in C MuJoCo and rolled out in
         perturbed episodes, and the outcome reported; default none (off). It
@@ -227,6 +235,7 @@ class CurriculumConfig:
     polish_failed: polish_lib.PolishConfig | None = None
     refine: refine_lib.RefineConfig | None = None
     replay_gate: bool = False
+    replay_iterations: int | None = None
     check: check_lib.CheckConfig | None = None
     fitness_options: fitness_lib.FitnessOptions = dataclasses.field(
         default_factory=fitness_lib.FitnessOptions
@@ -288,6 +297,9 @@ class CurriculumConfig:
             raise ValueError(f"retime must be an integer >= 0, got {self.retime!r}")
         if not isinstance(self.replay_gate, bool):
             raise ValueError(f"replay_gate must be a bool, got {self.replay_gate!r}")
+        ri = self.replay_iterations
+        if ri is not None and (not isinstance(ri, int) or isinstance(ri, bool) or ri < 1):
+            raise ValueError(f"replay_iterations must be None or an integer >= 1, got {ri!r}")
         if not isinstance(self.retime_failed, bool):
             raise ValueError(f"retime_failed must be a bool, got {self.retime_failed!r}")
         if (

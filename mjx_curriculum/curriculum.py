@@ -128,6 +128,8 @@ def _run(
             and not (k == "split_min_step" and v == 0)
             and not (k == "polish_failed" and v is None)
             and not (k == "replay_gate" and not v)
+            # The search sees the replay's cap only through the gate.
+            and not (k == "replay_iterations" and (v is None or not config_dict.get("replay_gate")))
             # Acts only where the run would end: a finished run may be resumed with more.
             and k != "backtrack"
         }
@@ -141,7 +143,14 @@ def _run(
         checkpointer = ckpt_lib.Checkpointer(Path(checkpoint_dir), ckpt_lib.fingerprint(searched))
     checker = None
     if config.check is not None:
-        checker = _check_for(task, config.num_points, fitness.backend, config.fitness_options, config.check)
+        checker = _check_for(
+            task,
+            config.num_points,
+            fitness.backend,
+            config.fitness_options,
+            config.check,
+            config.replay_iterations,
+        )
 
     root = jax.random.PRNGKey(config.seed)
 

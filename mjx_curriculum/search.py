@@ -22,6 +22,7 @@ from mjx_curriculum import fitness as fitness_lib
 from mjx_curriculum import refine as refine_lib
 from mjx_curriculum import robust as robust_lib
 from mjx_curriculum import sharding
+from mjx_curriculum.check import replay_options
 from mjx_curriculum.config import STRATEGIES, CurriculumConfig
 from mjx_curriculum.results import Progress
 from mjx_curriculum.tasks import EnvParams, Task
@@ -56,10 +57,12 @@ class Search:
         self.evaluate = jax.jit(fitness.metrics)
         self.robust = not robust_lib.is_nominal(fitness.options)
         self.evaluate_episodes = jax.jit(fitness.episode_metrics)
-        # The C replay that gates success (config.replay_gate); the native backend is that replay.
+        # The C replay that gates success (config.replay_gate); the native backend is that replay
+        # unless the replay runs another solver cap (config.replay_iterations).
         self.replay = None
-        if config.replay_gate and fitness.backend != "native":
-            native = fitness_lib.make_fitness(task, config.num_points, "native", options=fitness.options)
+        if config.replay_gate and (fitness.backend != "native" or config.replay_iterations is not None):
+            options = replay_options(fitness.options, config.replay_iterations)
+            native = fitness_lib.make_fitness(task, config.num_points, "native", options=options)
             self.replay = jax.jit(native.metrics)
         self.replay_refusals = 0  # successes on the run's backend that the replay refused, in all
         self.refiner = None

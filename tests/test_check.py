@@ -419,6 +419,18 @@ def test_c_mujoco_at_the_scenes_iterations_is_unconverged_on_the_box(laikago):
     assert not any(bool(m.success[0]) for m in converged)
     assert float(converged[0].utility[0]) == float(converged[1].utility[0])
     assert float(converged[0].utility[0]) < float(fitness.metrics(knots[None], 0.325).utility[0]) - 5.0
+    # The check's C replay at the run's cap passes the jump; at a converged cap it fails it, and its
+    # perturbed episodes stay on the run's physics either way.
+    config = mc.CheckConfig(episodes=0)
+    env = mc.EnvParams(box_height=0.325)
+    plain = mc.make_check(task, 20, "native", options, config)(knots, env, 0)
+    capped = mc.make_check(task, 20, "native", options, config, replay_iterations=20)(knots, env, 0)
+    assert plain["replay"]["success"] and not capped["replay"]["success"]
+    assert capped["replay"]["utility"] == pytest.approx(float(converged[1].utility[0]), abs=1e-4)
+    assert mc.check.replay_options(options) is options
+    assert mc.check.replay_options(options, 20).iterations == 20
+    with pytest.raises(ValueError, match="replay iterations"):
+        mc.check.replay_options(options, 0)
 
 
 def test_the_25mm_chain_jumps_succeed_on_their_own_boxes_under_the_fast_preset(laikago):

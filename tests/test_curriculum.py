@@ -744,6 +744,15 @@ def test_fingerprint_leaves_out_options_at_their_old_defaults(tmp_path, tiny_tas
     old = {"mjx_impl", "speed_penalty", "contact_penalty", "end_box_penalty"}
     assert not old & set(seen[-1]["fitness_options"])
     assert not {"retime", "split_failed", "split_min_step", "polish_failed", "replay_gate"} & set(seen[-1])
+    assert "replay_iterations" not in seen[-1]
+    # The replay's cap reaches the search only through the gate: hashed with the gate on, not off.
+    mc.run_curriculum(
+        tiny_task, dataclasses.replace(config, replay_iterations=20), checkpoint_dir=tmp_path / "d"
+    )
+    assert "replay_iterations" not in seen[-1]
+    gated = dataclasses.replace(config, replay_iterations=20, replay_gate=True)
+    mc.run_curriculum(tiny_task, gated, checkpoint_dir=tmp_path / "e")
+    assert seen[-1]["replay_iterations"] == 20
     assert "end_off_box" not in seen[-1]  # a task's test at its old default
     # Not hashed at any value: it acts only where a run would end, so a resume may raise it.
     mc.run_curriculum(tiny_task, dataclasses.replace(config, backtrack=2), checkpoint_dir=tmp_path / "c")
@@ -1416,3 +1425,15 @@ def test_replay_gate_on_mjx_replays_in_c(tiny_task):
     with pytest.raises(ValueError, match="replay_gate must be a bool"):
         mc.CurriculumConfig(replay_gate=1)
     assert mc.CurriculumConfig.from_dict(json.loads(json.dumps(config.to_dict()))) == config
+    # A replay at another solver cap than the search's gates a native run too, at that cap.
+    capped = search_lib.Search(
+        easy,
+        dataclasses.replace(native, replay_iterations=20),
+        mc.make_fitness(easy, 20, "native"),
+        "curriculum",
+        3,
+    )
+    assert capped.replay is not None
+    for bad in (0, -1, 2.5, True):
+        with pytest.raises(ValueError, match="replay_iterations must be None or an integer >= 1"):
+            mc.CurriculumConfig(replay_iterations=bad)

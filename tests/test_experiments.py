@@ -148,6 +148,8 @@ def test_cheetah_command_runs(tmp_path):
         (["--speed-penalty", "-2"], "speed_penalty"),
         (["--mjx-impl", "cuda"], "invalid choice"),
         (["--robust-gate"], "robust_gate needs perturbed episodes"),
+        (["--replay-iterations", "0"], "replay_iterations"),
+        (["--solver-iterations", "0"], "iterations"),
     ],
 )
 def test_bad_input_exits_2_with_one_line(tmp_path, capsys, extra, message):
