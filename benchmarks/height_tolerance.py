@@ -73,16 +73,16 @@ def preset_task(task_name: str, preset: str) -> tuple[mc.Task, mc.FitnessOptions
     return task, mc.FitnessOptions(**PRESETS[preset].get("fitness", {}).get(task.name, {})), limit
 
 
-def parse_jump(spec: str) -> tuple[str, str, float]:
-    """``FILE.npz:KEY@HEIGHT`` -> (file, key, height); ``ValueError`` on a malformed spec."""
+def parse_jump(spec: str, flag: str = "--jump") -> tuple[str, str, float]:
+    """``FILE.npz:KEY@HEIGHT`` -> (file, key, height); ``ValueError`` (naming ``flag``) on a malformed spec."""
     where, sep, height = spec.rpartition("@")
     file, colon, key = where.rpartition(":")
     if not (sep and colon and file and key):
-        raise ValueError(f"--jump must look like FILE.npz:KEY@HEIGHT, got {spec!r}")
+        raise ValueError(f"{flag} must look like FILE.npz:KEY@HEIGHT, got {spec!r}")
     try:
         h = float(height)
     except ValueError:
-        raise ValueError(f"--jump {spec!r}: height {height!r} is not a number") from None
+        raise ValueError(f"{flag} {spec!r}: height {height!r} is not a number") from None
     return file, key, h
 
 

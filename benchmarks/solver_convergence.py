@@ -27,15 +27,9 @@ from pathlib import Path
 import numpy as np
 
 import mjx_curriculum as mc
+from benchmarks.height_tolerance import parse_jump, preset_task
 from benchmarks.throughput import machine_info, write_result
-
-
-def _parse(spec: str) -> tuple[str, str, float]:
-    path, sep, height = spec.rpartition("@")
-    file, sep2, key = path.rpartition(":")
-    if not (sep and sep2 and file and key):
-        raise ValueError(f"--knots entries are FILE.npz:KEY@HEIGHT, got {spec!r}")
-    return file, key, float(height)
+from experiments.presets import PRESETS
 
 
 def _load(file: str, key: str) -> np.ndarray:
@@ -43,17 +37,6 @@ def _load(file: str, key: str) -> np.ndarray:
         if key not in z.files:
             raise ValueError(f"{file} holds no {key!r}")
         return np.asarray(z[key], np.float32)
-
-
-def _preset_task_and_options(task: mc.Task, preset: str) -> tuple[mc.Task, dict]:
-    from experiments.presets import PRESETS, task_preset
-
-    if preset not in PRESETS:
-        raise ValueError(f"--preset must be one of {sorted(PRESETS)}, got {preset!r}")
-    limit = task_preset(preset, task.name).get("max_body_contact")
-    if limit is not None:
-        task = dataclasses.replace(task, max_body_contact=limit)
-    return task, dict(PRESETS[preset].get("fitness", {}).get(task.name, {}))
 
 
 def main(argv=None) -> int:
@@ -69,9 +52,12 @@ def main(argv=None) -> int:
     if min(args.iterations) < 1 or (args.ls_iterations is not None and args.ls_iterations < 1):
         print("error: --iterations and --ls-iterations must be >= 1", file=sys.stderr)
         return 2
+    if args.preset not in PRESETS:
+        print(f"error: --preset must be one of {sorted(PRESETS)}, got {args.preset!r}", file=sys.stderr)
+        return 2
     try:
-        task, weights = _preset_task_and_options(mc.tasks.get(args.task), args.preset)
-        entries = [_parse(s) for s in args.knots]
+        task, preset_options, _ = preset_task(args.task, args.preset)
+        entries = [parse_jump(s, "--knots") for s in args.knots]
         knots = [_load(file, key) for file, key, _ in entries]
     except (ValueError, OSError) as e:
         print(f"error: {e}", file=sys.stderr)
@@ -91,7 +77,7 @@ def main(argv=None) -> int:
     rows = []
     print(f"{'knots':<60} {'box m':>6} {'iter':>5} {'J':>10} {'solved':>6} {'x m':>7} {'s':>6}")
     for cap in iterations:
-        options = mc.FitnessOptions(**weights, iterations=cap, ls_iterations=args.ls_iterations)
+        options = dataclasses.replace(preset_options, iterations=cap, ls_iterations=args.ls_iterations)
         fitness = mc.make_fitness(task, knots[0].shape[0], "native", options=options)
         for (file, key, height), k in zip(entries, knots, strict=True):
             start = time.perf_counter()
