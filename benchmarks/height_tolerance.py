@@ -172,6 +172,13 @@ def main(argv=None) -> int:
     )
     p.add_argument("--draws", type=int, default=256, help="with --knot-noise: draws per scale (256)")
     p.add_argument("--seed", type=int, default=0, help="with --knot-noise: the draws' seed (0)")
+    p.add_argument(
+        "--native-iterations",
+        type=int,
+        default=mc.NATIVE_ITERATIONS,
+        help=f"C MuJoCo's Newton iteration cap on the native backend ({mc.NATIVE_ITERATIONS}, converged "
+        "on the box; the recorded native runs ran the scene's 4)",
+    )
     p.add_argument("--out", type=Path, default=Path(f"{_R}height_tolerance.json"))
     args = p.parse_args(argv)
 
@@ -189,7 +196,10 @@ def main(argv=None) -> int:
         return fail(f"--draws must be >= 1, got {args.draws}")
     if args.preset not in PRESETS:
         return fail(f"unknown preset {args.preset!r}; valid presets: {', '.join(PRESETS)}")
+    if args.native_iterations < 1:
+        return fail(f"--native-iterations must be >= 1, got {args.native_iterations}")
     task, options, limit = preset_task(args.task, args.preset)
+    options = dataclasses.replace(options, native_iterations=args.native_iterations)
     if not (np.isfinite(args.min_height) and args.min_height >= 0):
         return fail(f"--min-height must be >= 0, got {args.min_height}")
     default = list(DEFAULT_JUMPS) if task.name == "laikago_jump" and not args.run else []

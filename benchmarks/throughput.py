@@ -20,6 +20,7 @@ from __future__ import annotations
 
 import argparse
 import dataclasses
+import itertools
 import json
 import os
 import platform
@@ -30,6 +31,7 @@ from pathlib import Path
 
 import jax
 import jax.numpy as jnp
+import numpy as np
 
 import mjx_curriculum as mc
 from mjx_curriculum import _native, _warp, sharding
@@ -108,6 +110,8 @@ def measure(
     height: float,
     devices: int | None = None,
     warp_chunk: int | None = None,
+    native_iterations: int | None = None,
+    around: np.ndarray | None = None,
 ) -> dict:
     mesh = None
     if backend == "mjx" and devices is not None:
@@ -116,9 +120,16 @@ def measure(
     if backend == "mjx-warp":
         backend, impl = "mjx", "warp"
     opts = {} if warp_chunk is None else {"warp_chunk": warp_chunk}
+    if native_iterations is not None:
+        opts["native_iterations"] = native_iterations
     fitness = mc.make_fitness(task, num_points, backend, mesh=mesh, mjx_impl=impl, **opts)
     key = jax.random.PRNGKey(population)
-    knots = 0.2 * jax.random.normal(key, (population, *fitness.knot_shape))
+    if around is None:
+        knots = 0.2 * jax.random.normal(key, (population, *fitness.knot_shape))
+    else:  # a search's population around a found jump: contact-rich, as a stage's generations are
+        knots = jnp.asarray(around, jnp.float32) + 0.1 * jax.random.normal(
+            key, (population, *fitness.knot_shape)
+        )
     env = jnp.float32(height)
     t0 = time.perf_counter()
     compiled = jax.jit(fitness).lower(knots, env).compile()
@@ -153,6 +164,8 @@ def measure(
         "mjx_impl": impl if fitness.backend == "mjx" else None,
         # Control steps per call into Warp (FitnessOptions.warp_chunk, as the episode divides it).
         "warp_chunk": fitness.warp_chunk if label == "mjx-warp" else None,
+        # C MuJoCo's Newton cap (FitnessOptions.native_iterations), native rows only.
+        "native_iterations": fitness.task.mj_model.opt.iterations if fitness.backend == "native" else None,
     }
 
 
@@ -183,7 +196,7 @@ def plot(rows: list[dict], path: Path) -> None:
     fig, ax = plt.subplots(figsize=(6, 4))
 
     def key(r):
-        return r["task"], r["backend"], r.get("warp_chunk") or 0
+        return r["task"], r["backend"], r.get("warp_chunk") or 0, r.get("native_iterations") or 0
 
     for k in sorted({key(r) for r in rows}):
         sel = sorted((r for r in rows if key(r) == k), key=lambda r: r["population"])
@@ -191,7 +204,9 @@ def plot(rows: list[dict], path: Path) -> None:
             [r["population"] for r in sel],
             [r["steps_per_s"] for r in sel],
             "o-",
-            label=f"{k[0]} / {k[1]}" + (f" ({k[2]} step{'s' if k[2] > 1 else ''} a call)" if k[2] else ""),
+            label=f"{k[0]} / {k[1]}"
+            + (f" ({k[2]} step{'s' if k[2] > 1 else ''} a call)" if k[2] else "")
+            + (f" ({k[3]} solver iterations)" if k[3] else ""),
         )
     ax.set_xlabel("population")
     ax.set_ylabel("env-steps / s")
@@ -253,11 +268,48 @@ def main(argv=None) -> int:
         help="mjx-warp: control steps per call into Warp, one row each (FitnessOptions.warp_chunk; "
         "1 is one call per step, as mjx.step makes)",
     )
+    parser.add_argument(
+        "--native-iterations",
+        nargs="+",
+        type=int,
+        default=[mc.NATIVE_ITERATIONS],
+        help="native: C MuJoCo's Newton iteration caps, one row each (FitnessOptions.native_iterations; "
+        f"default {mc.NATIVE_ITERATIONS}; the scenes' own is 4)",
+    )
+    parser.add_argument(
+        "--around",
+        metavar="FILE.npz:KEY",
+        help="population = these knots (N, action_dim) plus 0.1 rad noise, as a search near a found jump "
+        "(contact-rich on the box); default: 0.2 rad noise around zero",
+    )
     parser.add_argument("--out", type=Path, default=Path("benchmarks/results/throughput.json"))
     args = parser.parse_args(argv)
-    if args.repeats < 1 or any(p < 1 for p in args.populations) or any(k < 1 for k in args.warp_chunks):
-        print("error: --repeats, populations and --warp-chunks must be >= 1", file=sys.stderr)
+    if (
+        args.repeats < 1
+        or any(p < 1 for p in args.populations)
+        or any(k < 1 for k in args.warp_chunks)
+        or any(n < 1 for n in args.native_iterations)
+    ):
+        print(
+            "error: --repeats, populations, --warp-chunks and --native-iterations must be >= 1",
+            file=sys.stderr,
+        )
         return 2
+    around = None
+    if args.around is not None:
+        file, _, key = args.around.rpartition(":")
+        try:
+            with np.load(file) as z:
+                around = np.asarray(z[key], np.float32)
+        except (OSError, KeyError, ValueError) as e:
+            print(f"error: --around {args.around}: {e}", file=sys.stderr)
+            return 2
+        if around.shape != (args.num_points, around.shape[-1]) or around.ndim != 2:
+            print(
+                f"error: --around knots must be (N={args.num_points}, action_dim), got {around.shape}",
+                file=sys.stderr,
+            )
+            return 2
     try:
         tasks = [mc.tasks.get(name) for name in args.tasks]
     except ValueError as e:
@@ -277,6 +329,9 @@ def main(argv=None) -> int:
             file=sys.stderr,
         )
         return 2
+    if around is not None and any(around.shape[-1] != t.action_dim for t in tasks):
+        print(f"error: --around knots have {around.shape[-1]} actions, not every task's", file=sys.stderr)
+        return 2
     rows = []
     result = {
         "machine": machine_info(),
@@ -286,6 +341,8 @@ def main(argv=None) -> int:
             "repeats": args.repeats,
             "duration": args.duration,
             "warp_chunks": args.warp_chunks,
+            "native_iterations": args.native_iterations,
+            "around": args.around,
         },
         "complete": False,
         "rows": rows,
@@ -299,23 +356,27 @@ def main(argv=None) -> int:
                 pops = args.native_populations or [p for p in args.populations if p <= 4096]
             counts = (args.devices or [None]) if backend == "mjx" else [None]
             chunks = args.warp_chunks if backend == "mjx-warp" else [None]
-            for devices in counts:
-                for chunk in chunks:
-                    for pop in pops:
-                        height = min(args.height, task.max_box_height)
-                        row = measure(
-                            task, backend, pop, args.repeats, args.num_points, height, devices, chunk
-                        )
-                        rows.append(row)
-                        name = row["backend"] + (f"/{row['warp_chunk']}" if chunk else "")
-                        print(
-                            f"{row['task']:<18} {name:<8} {row['devices']:>3} {pop:>6} "
-                            f"{row['steps_per_s']:>12.4g} {row['seconds_per_generation']:>9.3f} "
-                            f"{row['compile_s']:>9.1f}",
-                            flush=True,
-                        )
-                        # Each row is saved as it comes: a run stopped by a time limit keeps its rows.
-                        _save(args.out, result)
+            caps = args.native_iterations if backend == "native" else [None]
+            for devices, chunk, cap in itertools.product(counts, chunks, caps):
+                for pop in pops:
+                    height = min(args.height, task.max_box_height)
+                    row = measure(
+                        task, backend, pop, args.repeats, args.num_points, height, devices, chunk, cap, around
+                    )
+                    rows.append(row)
+                    name = (
+                        row["backend"]
+                        + (f"/{row['warp_chunk']}" if chunk else "")
+                        + (f"/it{cap}" if cap else "")
+                    )
+                    print(
+                        f"{row['task']:<18} {name:<8} {row['devices']:>3} {pop:>6} "
+                        f"{row['steps_per_s']:>12.4g} {row['seconds_per_generation']:>9.3f} "
+                        f"{row['compile_s']:>9.1f}",
+                        flush=True,
+                    )
+                    # Each row is saved as it comes: a run stopped by a time limit keeps its rows.
+                    _save(args.out, result)
     add_scaling(rows)
     result["complete"] = True
     _save(args.out, result)

@@ -199,15 +199,21 @@ def build_parser(task_name: str, description: str) -> argparse.ArgumentParser:
         "--replay-iterations",
         type=int,
         help="Newton iteration cap of C MuJoCo in the C replays (the check's and --replay-gate's); "
-        "default: the run's own (the scene's 4, which leave C MuJoCo unconverged on the Laikago's "
-        "box contacts where MJX at 4 is close to converged: docs/RESULTS.md); 20 is converged there. "
+        "default: the run's own C solver cap (--solver-iterations, else --native-iterations). "
         "With --replay-gate it also gates a native run",
+    )
+    p.add_argument(
+        "--native-iterations",
+        type=int,
+        help="Newton iteration cap of C MuJoCo, where --solver-iterations is not given: the native "
+        "backend's physics and the C replays (default 20: converged on the Laikago's box contacts, "
+        "where the scene's 4 are not; docs/RESULTS.md). MJX keeps the scene's 4, close to converged there",
     )
     p.add_argument(
         "--solver-iterations",
         type=int,
         help="Newton iteration cap of the search's own physics, either backend (default: the "
-        "scene's 4); e.g. 20 for a native run on converged C MuJoCo",
+        "scene's 4 on MJX, --native-iterations on the native backend)",
     )
     p.add_argument(
         "--restart-patience",

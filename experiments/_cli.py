@@ -210,6 +210,7 @@ def _fitness_options(args, mc, defaults):
         "sample": args.sample,
         "mjx_impl": args.mjx_impl,
         "iterations": args.solver_iterations,
+        "native_iterations": args.native_iterations,
     }
     fields.update({k: v for k, v in flags.items() if v is not None})
     try:
@@ -488,6 +489,11 @@ def main(task_name: str, description: str, argv=None) -> int:
         )
         + (f"; C replays at {config.replay_iterations} solver iterations" if config.replay_iterations else "")
         + (f"; solver iterations {fo.iterations}" if fo.iterations is not None else "")
+        + (
+            f"; C MuJoCo at {fo.native_iterations} solver iterations"
+            if fo.iterations is None and fo.native_iterations is not None
+            else ""
+        )
         + f"; restart after {config.restart_patience} "
         f"stalled generations (a rise of more than {config.restart_tol}) from the "
         f"{config.restart_from}; retime up to {config.retime} knot intervals"

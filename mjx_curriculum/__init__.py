@@ -13,6 +13,7 @@ from mjx_curriculum.fitness import (
     default_backend,
     make_fitness,
 )
+from mjx_curriculum.options import NATIVE_ITERATIONS
 from mjx_curriculum.polish import PolishConfig
 from mjx_curriculum.rbf import RBFBasis, decode, interpolation_matrix, make_basis
 from mjx_curriculum.refine import RefineConfig, RefineTrace, make_refiner
@@ -23,6 +24,7 @@ __version__ = "0.1.0"
 
 __all__ = [
     "DIVERGED_UTILITY",
+    "NATIVE_ITERATIONS",
     "STRATEGIES",
     "CheckConfig",
     "CurriculumConfig",

@@ -54,6 +54,7 @@ from mjx_curriculum import _native, robust
 from mjx_curriculum import constants as C
 from mjx_curriculum import fitness as fitness_lib
 from mjx_curriculum import tasks as tasks_lib
+from mjx_curriculum.options import NATIVE_ITERATIONS
 from mjx_curriculum.tasks import EnvParams, Task
 
 __all__ = ["CheckConfig", "height_sweep", "make_check", "replay_controls", "replay_options", "touching_box"]
@@ -105,6 +106,7 @@ def replay_options(
 
     C MuJoCo's Newton solver stops at its tolerance, so a cap above what a step needs
     changes nothing; on the Laikago's box contacts the scene's 4 are not enough (``docs/RESULTS.md``).
+    Unset, the replay runs ``options.iterations`` or else ``options.native_iterations``.
     """
     if iterations is None:
         return options
@@ -231,7 +233,9 @@ def touching_box(task: Task, env: EnvParams | float, qpos: Any) -> list[str]:
     return sorted(names)
 
 
-def replay_controls(task: Task, controls: Any, env: EnvParams | float = 0.0) -> np.ndarray:
+def replay_controls(
+    task: Task, controls: Any, env: EnvParams | float = 0.0, iterations: int | None = NATIVE_ITERATIONS
+) -> np.ndarray:
     """Step ``controls`` through C MuJoCo (float64) from the task's home keyframe.
 
     Args:
@@ -240,11 +244,14 @@ def replay_controls(task: Task, controls: Any, env: EnvParams | float = 0.0) -> 
         (each held for ``task.n_substeps`` physics steps), such as one member's
         ``Fitness.metrics(..., trajectory=True).controls``.
       env: the environment (a box height in m, or an ``EnvParams``).
+      iterations: C MuJoCo's Newton iteration cap; default
+        ``NATIVE_ITERATIONS``, the native backend's; None: the task's own
+        (``tasks.with_solver``, else the scene's).
 
     Returns:
       qpos ``(steps + 1, nq)`` float64, the initial state first: the states a
-      viewer shows. On the native backend they equal the evaluation's own
-      ``Metrics.trajectory`` (float32) bit for bit; an MJX evaluation's controls
+      viewer shows. On the native backend, at its solver cap, they equal the
+      evaluation's own ``Metrics.trajectory`` (float32) bit for bit; an MJX evaluation's controls
       replayed here are a different simulation (float64 C against float32 MJX)
       and a chaotic jump may end elsewhere.
     """
@@ -258,7 +265,11 @@ def replay_controls(task: Task, controls: Any, env: EnvParams | float = 0.0) -> 
     task.check_env(env)
     # The fitness passes the environment as float32: a box 6e-9 m taller is already another jump.
     env = EnvParams(*(float(np.float32(getattr(env, f.name))) for f in dataclasses.fields(env)))
-    return _native.mj_step_qpos(task, ctrl, env=env)
+    if iterations is not None and (
+        not isinstance(iterations, int) or isinstance(iterations, bool) or iterations < 1
+    ):
+        raise ValueError(f"iterations must be None or an integer >= 1, got {iterations!r}")
+    return _native.mj_step_qpos(task, ctrl, iterations=iterations, env=env)
 
 
 def height_sweep(

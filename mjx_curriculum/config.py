@@ -194,12 +194,12 @@ class CurriculumConfig:
         unless ``replay_iterations`` is set. Off by default; refusals are
         counted in each stage's ``replay_refusals``.
       replay_iterations: the Newton iteration cap of C MuJoCo in the replays
-        (the gate's and the check's); default none: the run's own solver
-        settings (the scene's, or ``fitness_options.iterations``). On the
-        Laikago's box contacts the scene's 4 leave C MuJoCo unconverged, where
-        MJX at 4 is close to converged; 20 is converged there
-        (``docs/RESULTS.md``). With the gate on, it is part of the checkpoint
-        fingerprint; unset, older run folders resume.
+        (the gate's and the check's); default none: the run's own C solver
+        settings (``fitness_options.iterations``, else
+        ``fitness_options.native_iterations``, 20, converged on the Laikago's
+        box contacts, where the scene's 4 are not: ``docs/RESULTS.md``). With
+        the gate on, it is part of the checkpoint fingerprint; unset, older
+        run folders resume.
       check: a :class:`~mjx_curriculum.check.CheckConfig`: each stage's best
         (and the baseline's) is replayed in C MuJoCo and rolled out in
         perturbed episodes, and the outcome reported; default none (off). It
@@ -402,7 +402,10 @@ class CurriculumConfig:
         """The inverse of :meth:`to_dict` (e.g. a run folder's ``config.json``)."""
         d = dict(d)
         d["axes"] = tuple(EnvAxis(**a) for a in d.get("axes", ()))
-        d["fitness_options"] = fitness_lib.FitnessOptions(**d.get("fitness_options", {}))
+        options = dict(d.get("fitness_options", {}))
+        # Folders written before native_iterations existed ran C MuJoCo at the scene's cap.
+        options.setdefault("native_iterations", None)
+        d["fitness_options"] = fitness_lib.FitnessOptions(**options)
         if d.get("refine") is not None:
             d["refine"] = refine_lib.RefineConfig(**d["refine"])
         if d.get("polish_failed") is not None:

@@ -138,6 +138,7 @@ def _run(
             for k, v in searched["fitness_options"].items()
             if not (k in ("speed_penalty", "contact_penalty", "end_box_penalty") and v == 0)
             and not (k == "mjx_impl" and v == "jax")
+            and not (k == "native_iterations" and v is None)  # as folders written before it
             and k != "warp_chunk"  # speed only: the same states for any value
         }
         checkpointer = ckpt_lib.Checkpointer(Path(checkpoint_dir), ckpt_lib.fingerprint(searched))

@@ -146,8 +146,13 @@ class Fitness:
         self, task: Task, basis: rbf.RBFBasis, backend: str, options: FitnessOptions, mesh: Mesh | None = None
     ):
         self.mesh = None if mesh is None else sharding.check_mesh(mesh)
-        if options.iterations is not None or options.ls_iterations is not None:
-            task = tasks_lib.with_solver(task, options.iterations, options.ls_iterations)
+        # The options override a task's own solver (tasks.with_solver), which overrides the scene's.
+        iterations = task.solver[0] if options.iterations is None else options.iterations
+        ls_iterations = task.solver[1] if options.ls_iterations is None else options.ls_iterations
+        if iterations is None and backend == "native":
+            iterations = options.native_iterations
+        if (iterations, ls_iterations) != task.solver:
+            task = tasks_lib.with_solver(task, iterations, ls_iterations)
         self.task = task
         self.basis = basis
         self.backend = backend

@@ -15,10 +15,16 @@ import numpy as np
 
 from mjx_curriculum import robust
 
-__all__ = ["BACKENDS", "MJX_IMPLS", "FitnessOptions"]
+__all__ = ["BACKENDS", "MJX_IMPLS", "NATIVE_ITERATIONS", "FitnessOptions"]
 
 BACKENDS = ("auto", "mjx", "native")
 MJX_IMPLS = ("jax", "warp")
+
+# C MuJoCo's Newton cap on the native backend and in C replays. The scenes' 4 suit MJX, which
+# is close to converged there; C MuJoCo at 4 is not converged on the Laikago's box contacts
+# and ends found jumps elsewhere, where 6 or more agree and 20 matches 100 to the printed digit
+# (docs/RESULTS.md). Newton stops at its tolerance first, so the cap costs nothing measurable.
+NATIVE_ITERATIONS = 20
 
 
 @dataclasses.dataclass(frozen=True)
@@ -65,6 +71,12 @@ class FitnessOptions:
       iterations: override the model's constraint-solver iterations (both
         backends). ``jax.grad`` through MJX needs ``iterations=1``: MJX's solver
         loop is a ``while_loop`` otherwise, which reverse mode cannot differentiate.
+      native_iterations: C MuJoCo's Newton iteration cap where ``iterations``
+        is unset: on the native backend and in the C replays of
+        ``mjx_curriculum.check`` and the replay gate. Default
+        ``NATIVE_ITERATIONS`` (20, converged on the box contacts); None keeps
+        the scene's (4), what run folders written before this option used. MJX
+        always keeps the scene's.
       ls_iterations: override the model's line-search iterations.
       unroll: physics steps per iteration of the MJX time scan (``lax.scan``'s
         ``unroll``; with Warp, states scored per iteration of the scan over each
@@ -115,6 +127,7 @@ class FitnessOptions:
     end_box_penalty: float = 0.0
     max_qvel: float = 200.0
     iterations: int | None = None
+    native_iterations: int | None = NATIVE_ITERATIONS
     ls_iterations: int | None = None
     unroll: int = 1
     episodes: int = 1
@@ -148,9 +161,9 @@ class FitnessOptions:
                 raise ValueError(f"{name} must be finite and >= 0, got {value}")
         if not self.max_qvel > 0:
             raise ValueError(f"max_qvel must be > 0, got {self.max_qvel}")
-        for name in ("iterations", "ls_iterations"):
+        for name in ("iterations", "native_iterations", "ls_iterations"):
             value = getattr(self, name)
-            if value is not None and (not isinstance(value, int) or value < 1):
+            if value is not None and (not isinstance(value, int) or isinstance(value, bool) or value < 1):
                 raise ValueError(f"{name} must be an integer >= 1 or None, got {value!r}")
         if not isinstance(self.unroll, int) or self.unroll < 1:
             raise ValueError(f"unroll must be an integer >= 1, got {self.unroll!r}")

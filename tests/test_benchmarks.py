@@ -46,6 +46,24 @@ def test_throughput_tiny(tmp_path):
     assert out.with_suffix(".png").is_file() and not out.with_name("t.json.tmp").exists()
 
 
+def test_throughput_native_iterations_and_a_population_around_a_jump(tmp_path, capsys):
+    out = tmp_path / "n.json"
+    vault = RESULTS / "laikago_h100host_native_256_retime_maxcontact0.1_0.40m_knots.npz"
+    args = ["--tasks", "laikago_jump", "--populations", "2", "--backends", "native", "--duration", "0.02"]
+    args += ["--repeats", "1", "--out", str(out)]
+    around = f"{vault}:curriculum_stage0_best_knots"
+    assert throughput.main([*args, "--native-iterations", "4", "20", "--around", around]) == 0
+    data = json.loads(out.read_text())
+    assert [r["native_iterations"] for r in data["rows"]] == [4, 20]
+    assert data["options"]["around"] == around and data["options"]["native_iterations"] == [4, 20]
+    assert throughput.main(args) == 0  # one row at the default cap
+    assert [r["native_iterations"] for r in json.loads(out.read_text())["rows"]] == [mc.NATIVE_ITERATIONS]
+    capsys.readouterr()
+    for bad in (["--native-iterations", "0"], ["--around", f"{vault}:missing"], ["--around", "nofile.npz:k"]):
+        assert throughput.main([*args, *bad]) == 2, bad
+        assert capsys.readouterr().err.startswith("error: ")
+
+
 def test_throughput_keeps_rows_of_a_stopped_run(tmp_path, monkeypatch):
     # A time limit that stops the run at its second row leaves the first row on disk.
     out = tmp_path / "t.json"
@@ -357,10 +375,13 @@ def test_height_tolerance_tiny(tmp_path, capsys):
     results = Path(__file__).resolve().parents[1] / "benchmarks" / "results"
     vault = f"{results}/laikago_h100host_native_256_retime_maxcontact0.1_0.40m_knots.npz:curriculum_stage0_best_knots"
     out = tmp_path / "h.json"
-    args = ["--jump", f"{vault}@0.40", "--span", "0.005", "--step", "0.005", "--out", str(out)]
+    # At the scene's 4 solver iterations, the physics the vault was found on (converged, it fails).
+    args = ["--jump", f"{vault}@0.40", "--span", "0.005", "--step", "0.005", "--native-iterations", "4"]
+    args += ["--out", str(out)]
     assert height_tolerance.main(args) == 0
     result = json.loads(out.read_text())
     assert result["preset"] == "fast" and result["max_body_contact_s"] == 0.1
+    assert result["fitness_options"]["native_iterations"] == 4
     assert result["machine"]["cpu_count"] >= 1
     (row,) = result["rows"]
     assert row["offsets_m"] == [-0.005, 0.0, 0.005]
@@ -400,7 +421,20 @@ def test_height_tolerance_of_a_run_record(tmp_path, capsys):
     seed5 = results / "laikago_cpu_native_fast_preset_from_flat_seed5"
     out = tmp_path / "b.json"
     # Seed 5's last solved stage (10, 0.2375 m) is the only one this high; the 0.25 m stage after it failed.
-    args = ["--run", str(seed5), "--min-height", "0.23", "--span", "0", "--step", "0.01", "--out", str(out)]
+    # At the scene's 4 solver iterations, the physics these runs were made on.
+    args = [
+        "--run",
+        str(seed5),
+        "--min-height",
+        "0.23",
+        "--span",
+        "0",
+        "--step",
+        "0.01",
+        "--native-iterations",
+        "4",
+    ]
+    args += ["--out", str(out)]
     assert height_tolerance.main(args) == 0
     (row,) = json.loads(out.read_text())["rows"]
     assert row["stage"] == 10 and row["height_m"] == 0.2375 and row["run"] == str(seed5)
@@ -418,7 +452,12 @@ def test_height_tolerance_of_a_run_record(tmp_path, capsys):
     stage = {"env": {"box_height": 0.40}, "success": True, "generations": 7}
     failed = {"env": {"box_height": 0.35}, "success": False, "generations": 300}
     (folder / "metrics.json").write_text(json.dumps({"curriculum": {"stages": [failed, stage]}}))
-    assert height_tolerance.main(["--run", str(folder), "--span", "0", "--out", str(out)]) == 0
+    assert (
+        height_tolerance.main(
+            ["--run", str(folder), "--span", "0", "--native-iterations", "4", "--out", str(out)]
+        )
+        == 0
+    )
     (row,) = json.loads(out.read_text())["rows"]
     assert row["stage"] == 1 and row["next"] is None and row["success"] == [True]
     assert "next: none" in capsys.readouterr().out
@@ -433,6 +472,7 @@ def test_height_tolerance_of_a_run_record(tmp_path, capsys):
         ["--run", str(tmp_path / "empty")],
         ["--run", str(seed5), "--min-height", "0.3"],  # no solved stage that high
         ["--run", str(seed5), "--min-height", "-1"],
+        ["--run", str(seed5), "--native-iterations", "0"],
     ):
         assert height_tolerance.main([*bad, "--out", str(out)]) == 2, bad
         assert capsys.readouterr().err.startswith("error: ")

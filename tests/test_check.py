@@ -26,6 +26,12 @@ RESULTS = Path(__file__).resolve().parents[1] / "benchmarks" / "results"
 # one: a change to the physics or the scoring moves many of them.
 FLIPS_ALLOWED = 1
 
+# The recorded runs in benchmarks/results ran C MuJoCo at the scene's 4 Newton iterations, before the
+# converged cap (mc.NATIVE_ITERATIONS) became the native default: their records are reproduced on
+# that physics. What the converged solver makes of their jumps is pinned apart
+# (test_c_mujoco_at_the_scenes_iterations_is_unconverged_on_the_box).
+AS_RECORDED = mc.FitnessOptions(native_iterations=None)
+
 
 @pytest.fixture(scope="module")
 def knots():
@@ -189,10 +195,10 @@ def test_a_found_vault_replays_exactly_over_the_whole_episode(laikago):
     path = RESULTS / "laikago_h100host_native_256_retime_maxcontact0.1_0.40m_knots.npz"
     with np.load(path) as z:
         knots = z["curriculum_stage0_best_knots"][None].astype(np.float32)
-    fitness = mc.make_fitness(laikago, 20, "native")
+    fitness = mc.make_fitness(laikago, 20, "native", options=AS_RECORDED)
     m = jax.jit(lambda k: fitness.metrics(k, 0.40, trajectory=True, stride=20))(knots)
     assert bool(m.success[0])
-    qpos = mc.check.replay_controls(laikago, np.asarray(m.controls[0]), 0.40)
+    qpos = mc.check.replay_controls(laikago, np.asarray(m.controls[0]), 0.40, iterations=None)
     np.testing.assert_array_equal(qpos[::20].astype(np.float32), np.asarray(m.trajectory[0]))
     assert bool(laikago.trajectory_success(qpos))
 
@@ -227,7 +233,7 @@ def test_height_sweep_finds_how_far_a_jump_reaches_in_box_height(laikago, count_
     knots = _result_knots(
         "laikago_h100host_native_256_restart_from_start_knots.npz", "curriculum_stage1_best_knots"
     )
-    fitness = mc.make_fitness(laikago, 20, "native")
+    fitness = mc.make_fitness(laikago, 20, "native", options=AS_RECORDED)
     r = mc.height_sweep(fitness, knots, 0.05, [0.01, -0.01, -0.005, 0.0, 0.005])
     assert r["offsets_m"] == [-0.01, -0.005, 0.0, 0.005, 0.01]  # sorted
     np.testing.assert_allclose(r["heights_m"], [0.04, 0.045, 0.05, 0.055, 0.06])
@@ -389,13 +395,14 @@ def _gpu_fast_preset_run(name, device, seed, fitness):
 
 
 def _fast_preset_fitness(laikago):
-    """The Laikago's task and native fitness under the fast preset's utility and success test."""
+    """The Laikago's task and native fitness under the fast preset's utility and success test, at
+    the scene's solver (``AS_RECORDED``)."""
     from experiments.presets import PRESETS, task_preset
 
     task = dataclasses.replace(
         laikago, max_body_contact=task_preset("fast", laikago.name)["max_body_contact"]
     )
-    options = mc.FitnessOptions(**PRESETS["fast"]["fitness"][laikago.name])
+    options = mc.FitnessOptions(**PRESETS["fast"]["fitness"][laikago.name], native_iterations=None)
     return task, mc.make_fitness(task, 20, "native", options=options)
 
 
@@ -419,6 +426,12 @@ def test_c_mujoco_at_the_scenes_iterations_is_unconverged_on_the_box(laikago):
     assert not any(bool(m.success[0]) for m in converged)
     assert float(converged[0].utility[0]) == float(converged[1].utility[0])
     assert float(converged[0].utility[0]) < float(fitness.metrics(knots[None], 0.325).utility[0]) - 5.0
+    # The native default is that converged cap; MJX keeps the scene's.
+    native_default = dataclasses.replace(options, native_iterations=mc.NATIVE_ITERATIONS)
+    default = mc.make_fitness(task, 20, "native", options=native_default)
+    assert default.task.mj_model.opt.iterations == mc.NATIVE_ITERATIONS == 20
+    assert float(default.metrics(knots[None], 0.325).utility[0]) == float(converged[1].utility[0])
+    assert mc.make_fitness(task, 20, "mjx", options=native_default).task.mj_model.opt.iterations == 4
     # The check's C replay at the run's cap passes the jump; at a converged cap it fails it, and its
     # perturbed episodes stay on the run's physics either way.
     config = mc.CheckConfig(episodes=0)
@@ -426,6 +439,8 @@ def test_c_mujoco_at_the_scenes_iterations_is_unconverged_on_the_box(laikago):
     plain = mc.make_check(task, 20, "native", options, config)(knots, env, 0)
     capped = mc.make_check(task, 20, "native", options, config, replay_iterations=20)(knots, env, 0)
     assert plain["replay"]["success"] and not capped["replay"]["success"]
+    defaulted = mc.make_check(task, 20, "native", native_default, config)(knots, env, 0)
+    assert defaulted["replay"]["utility"] == capped["replay"]["utility"]
     assert capped["replay"]["utility"] == pytest.approx(float(converged[1].utility[0]), abs=1e-4)
     assert mc.check.replay_options(options) is options
     assert mc.check.replay_options(options, 20).iterations == 20
@@ -1231,6 +1246,34 @@ def test_the_gpu_baseline_at_population_4096_is_as_recorded(laikago):
     assert float(m.utility[0]) == pytest.approx(record["best_utility_so_far"], rel=0.01)
     assert not bool(m.success[0]) and not record["replay_c_mujoco"]["success"]
     assert float(m.goal_distance[0]) > 1.0 and float(m.max_height[0]) < 0.6
+
+
+def test_the_warp_run_at_population_4096_seed1_replays_converged_as_recorded(laikago):
+    # Seed 1 of the fast preset at population 4096 with Warp on one H100 (docs/RESULTS.md), the first
+    # run whose checks replayed in C MuJoCo at the converged default cap: here too, at that cap, its
+    # 0 and 0.15 m bests succeed and its 0.05 and 0.10 m bests (Warp's own jumps) fail.
+    name = "laikago_h100_warp_4096_fast_from_flat_seed1"
+    saved = _result_json(f"{name}_config.json")
+    config = mc.CurriculumConfig.from_dict(saved["config"])
+    assert (config.population, config.seed, config.fitness_options.mjx_impl) == (4096, 1, "warp")
+    assert config.fitness_options.native_iterations == mc.NATIVE_ITERATIONS
+    task, _ = _fast_preset_fitness(laikago)
+    replay = mc.make_fitness(task, config.num_points, "native", options=config.fitness_options)
+    assert replay.task.mj_model.opt.iterations == mc.NATIVE_ITERATIONS
+    record = _result_json(f"{name}_metrics.json")
+    jsonschema.validate(record, report.METRICS_SCHEMA)
+    stages = record["curriculum"]["stages"]
+    assert [s["success"] for s in stages] == [True, True, True, True, False]
+    recorded = [s["check"]["replay"] for s in stages[:4]]
+    assert [r["success"] for r in recorded] == [True, False, False, True]
+    got = []
+    for stage, r in zip(stages[:4], recorded, strict=True):
+        knots = _result_knots(f"{name}_knots.npz", f"curriculum_stage{stage['index']}_best_knots")
+        m = replay.metrics(knots[None], stage["env"]["box_height"])
+        got.append(bool(m.success[0]))
+        if r["success"] and got[-1]:
+            assert float(m.utility[0]) == pytest.approx(r["utility"], rel=0.01)
+    _assert_outcomes_as_recorded(got, [r["success"] for r in recorded], name)
 
 
 def test_the_cheetah_gpu_baseline_at_population_2048_is_as_recorded(cheetah):

@@ -754,6 +754,15 @@ def test_fingerprint_leaves_out_options_at_their_old_defaults(tmp_path, tiny_tas
     mc.run_curriculum(tiny_task, gated, checkpoint_dir=tmp_path / "e")
     assert seen[-1]["replay_iterations"] == 20
     assert "end_off_box" not in seen[-1]  # a task's test at its old default
+    # C MuJoCo's converged cap is hashed in new runs; a folder written before it read it as the
+    # scene's, which is not hashed, so its old fingerprint holds.
+    assert seen[0]["fitness_options"]["native_iterations"] == mc.NATIVE_ITERATIONS
+    saved = config.to_dict()
+    del saved["fitness_options"]["native_iterations"]
+    before = mc.CurriculumConfig.from_dict(saved)
+    assert before.fitness_options.native_iterations is None
+    mc.run_curriculum(tiny_task, before, checkpoint_dir=tmp_path / "f")
+    assert "native_iterations" not in seen[-1]["fitness_options"]
     # Not hashed at any value: it acts only where a run would end, so a resume may raise it.
     mc.run_curriculum(tiny_task, dataclasses.replace(config, backtrack=2), checkpoint_dir=tmp_path / "c")
     assert "backtrack" not in seen[-1]

@@ -202,6 +202,23 @@ def test_bad_backend_and_options(short_laikago):
         mc.make_fitness(short_laikago, unroll=0)
 
 
+def test_native_backend_runs_c_mujoco_at_its_converged_cap(short_laikago):
+    # The scenes' 4 Newton iterations suit MJX; C MuJoCo runs NATIVE_ITERATIONS unless told otherwise.
+    def cap(backend="native", task=short_laikago, **options):
+        return mc.make_fitness(task, 20, backend, **options).task.mj_model.opt.iterations
+
+    assert short_laikago.mj_model.opt.iterations == 4
+    assert cap() == mc.NATIVE_ITERATIONS == 20
+    assert cap(native_iterations=None) == 4  # the scene's, as run folders from before the option
+    assert cap(native_iterations=7) == 7
+    assert cap(iterations=3, native_iterations=7) == 3  # the explicit cap wins, on either backend
+    assert cap("mjx") == 4 and cap("mjx", native_iterations=7) == 4 and cap("mjx", iterations=3) == 3
+    assert cap(task=mc.tasks.with_solver(short_laikago, 9)) == 9  # a task's own solver is kept
+    for bad in (0, True, 2.5):
+        with pytest.raises(ValueError, match="native_iterations"):
+            mc.FitnessOptions(native_iterations=bad)
+
+
 def test_unroll_changes_speed_only(short_cheetah):
     task = dataclasses.replace(short_cheetah, duration=0.1)
     knots = smooth_knots(jax.random.PRNGKey(4), 3)
