@@ -284,16 +284,11 @@ def main(argv=None) -> int:
     )
     parser.add_argument("--out", type=Path, default=Path("benchmarks/results/throughput.json"))
     args = parser.parse_args(argv)
-    if (
-        args.repeats < 1
-        or any(p < 1 for p in args.populations)
-        or any(k < 1 for k in args.warp_chunks)
-        or any(n < 1 for n in args.native_iterations)
-    ):
-        print(
-            "error: --repeats, populations, --warp-chunks and --native-iterations must be >= 1",
-            file=sys.stderr,
-        )
+    if args.repeats < 1 or any(p < 1 for p in args.populations) or any(k < 1 for k in args.warp_chunks):
+        print("error: --repeats, populations and --warp-chunks must be >= 1", file=sys.stderr)
+        return 2
+    if any(n < 1 for n in args.native_iterations):
+        print("error: --native-iterations must be >= 1", file=sys.stderr)
         return 2
     around = None
     if args.around is not None:
@@ -303,12 +298,6 @@ def main(argv=None) -> int:
                 around = np.asarray(z[key], np.float32)
         except (OSError, KeyError, ValueError) as e:
             print(f"error: --around {args.around}: {e}", file=sys.stderr)
-            return 2
-        if around.shape != (args.num_points, around.shape[-1]) or around.ndim != 2:
-            print(
-                f"error: --around knots must be (N={args.num_points}, action_dim), got {around.shape}",
-                file=sys.stderr,
-            )
             return 2
     try:
         tasks = [mc.tasks.get(name) for name in args.tasks]
@@ -329,8 +318,15 @@ def main(argv=None) -> int:
             file=sys.stderr,
         )
         return 2
-    if around is not None and any(around.shape[-1] != t.action_dim for t in tasks):
-        print(f"error: --around knots have {around.shape[-1]} actions, not every task's", file=sys.stderr)
+    if around is not None and (
+        around.ndim != 2
+        or around.shape[0] != args.num_points
+        or any(around.shape[1] != t.action_dim for t in tasks)
+    ):
+        print(
+            f"error: --around knots must be (N={args.num_points}, each task's action_dim), got {around.shape}",
+            file=sys.stderr,
+        )
         return 2
     rows = []
     result = {

@@ -108,11 +108,17 @@ def replay_options(
     changes nothing; on the Laikago's box contacts the scene's 4 are not enough (``docs/RESULTS.md``).
     Unset, the replay runs ``options.iterations`` or else ``options.native_iterations``.
     """
+    _check_cap("replay iterations", iterations)
     if iterations is None:
         return options
-    if not isinstance(iterations, int) or isinstance(iterations, bool) or iterations < 1:
-        raise ValueError(f"replay iterations must be None or an integer >= 1, got {iterations!r}")
     return dataclasses.replace(options, iterations=iterations)
+
+
+def _check_cap(name: str, iterations: Any) -> None:
+    if iterations is not None and (
+        not isinstance(iterations, int) or isinstance(iterations, bool) or iterations < 1
+    ):
+        raise ValueError(f"{name} must be None or an integer >= 1, got {iterations!r}")
 
 
 def make_check(
@@ -265,10 +271,7 @@ def replay_controls(
     task.check_env(env)
     # The fitness passes the environment as float32: a box 6e-9 m taller is already another jump.
     env = EnvParams(*(float(np.float32(getattr(env, f.name))) for f in dataclasses.fields(env)))
-    if iterations is not None and (
-        not isinstance(iterations, int) or isinstance(iterations, bool) or iterations < 1
-    ):
-        raise ValueError(f"iterations must be None or an integer >= 1, got {iterations!r}")
+    _check_cap("iterations", iterations)
     return _native.mj_step_qpos(task, ctrl, iterations=iterations, env=env)
 
 

@@ -216,6 +216,9 @@ def test_a_found_vault_replays_exactly_over_the_whole_episode(laikago):
 def test_replay_controls_rejects_bad_input(short_laikago, controls, env, match):
     with pytest.raises(ValueError, match=match):
         mc.check.replay_controls(short_laikago, controls, env)
+    for bad in (0, True, 2.5):
+        with pytest.raises(ValueError, match="iterations must be None or an integer"):
+            mc.check.replay_controls(short_laikago, np.zeros((10, 12)), 0.1, iterations=bad)
 
 
 def _result_knots(name, key):
