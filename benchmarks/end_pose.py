@@ -37,7 +37,7 @@ from pathlib import Path
 import numpy as np
 
 import mjx_curriculum as mc
-from benchmarks.height_tolerance import preset_task, run_jumps
+from benchmarks.height_tolerance import add_native_iterations, preset_task, run_jumps
 from benchmarks.throughput import machine_info, write_result
 from experiments.presets import PRESETS
 
@@ -75,6 +75,7 @@ def main(argv=None) -> int:
     )
     p.add_argument("--min-height", type=float, default=0.01, help="the lowest box, m (0.01)")
     p.add_argument("--preset", default="fast", help="the utility options and success test (fast)")
+    add_native_iterations(p)
     p.add_argument("--out", type=Path, default=Path(f"{_R}end_pose.json"))
     args = p.parse_args(argv)
 
@@ -86,7 +87,10 @@ def main(argv=None) -> int:
         return fail(f"--min-height must be >= 0, got {args.min_height}")
     if args.preset not in PRESETS:
         return fail(f"unknown preset {args.preset!r}; valid presets: {', '.join(PRESETS)}")
+    if args.native_iterations < 1:
+        return fail(f"--native-iterations must be >= 1, got {args.native_iterations}")
     task, options, limit = preset_task(args.task, args.preset)
+    options = dataclasses.replace(options, native_iterations=args.native_iterations)
     runs = args.run or default_runs(task.name, _R)
     if not runs:
         return fail(f"no curriculum records of {task.name} in {_R}: pass --run RUN")

@@ -73,6 +73,17 @@ def preset_task(task_name: str, preset: str) -> tuple[mc.Task, mc.FitnessOptions
     return task, mc.FitnessOptions(**PRESETS[preset].get("fitness", {}).get(task.name, {})), limit
 
 
+def add_native_iterations(p: argparse.ArgumentParser) -> None:
+    """``--native-iterations``: C MuJoCo's Newton cap on the native backend (``FitnessOptions.native_iterations``)."""
+    p.add_argument(
+        "--native-iterations",
+        type=int,
+        default=mc.NATIVE_ITERATIONS,
+        help=f"C MuJoCo's Newton iteration cap on the native backend ({mc.NATIVE_ITERATIONS}, converged "
+        "on the box; the recorded native runs ran the scene's 4)",
+    )
+
+
 def parse_jump(spec: str, flag: str = "--jump") -> tuple[str, str, float]:
     """``FILE.npz:KEY@HEIGHT`` -> (file, key, height); ``ValueError`` (naming ``flag``) on a malformed spec."""
     where, sep, height = spec.rpartition("@")
@@ -172,13 +183,7 @@ def main(argv=None) -> int:
     )
     p.add_argument("--draws", type=int, default=256, help="with --knot-noise: draws per scale (256)")
     p.add_argument("--seed", type=int, default=0, help="with --knot-noise: the draws' seed (0)")
-    p.add_argument(
-        "--native-iterations",
-        type=int,
-        default=mc.NATIVE_ITERATIONS,
-        help=f"C MuJoCo's Newton iteration cap on the native backend ({mc.NATIVE_ITERATIONS}, converged "
-        "on the box; the recorded native runs ran the scene's 4)",
-    )
+    add_native_iterations(p)
     p.add_argument("--out", type=Path, default=Path(f"{_R}height_tolerance.json"))
     args = p.parse_args(argv)
 

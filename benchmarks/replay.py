@@ -28,6 +28,7 @@ import jax
 import numpy as np
 
 import mjx_curriculum as mc
+from benchmarks.height_tolerance import add_native_iterations
 from benchmarks.throughput import write_result
 from mjx_curriculum import _native
 
@@ -58,11 +59,12 @@ def main(argv=None) -> int:
     p.add_argument("--orientation-weight", type=float, default=1.0)
     p.add_argument("--joint-weight", type=float, default=1.0)
     p.add_argument("--duration", type=float, default=None, help="override the episode length, s")
+    add_native_iterations(p)
     p.add_argument("--tag", default="", help="label stored with the result (e.g. the XLA flags)")
     p.add_argument("--out", type=Path, default=Path("benchmarks/results/replay.json"))
     args = p.parse_args(argv)
-    if args.repeats < 1 or args.batch < 2:
-        print("error: --repeats must be >= 1 and --batch >= 2", file=sys.stderr)
+    if args.repeats < 1 or args.batch < 2 or args.native_iterations < 1:
+        print("error: --repeats and --native-iterations must be >= 1 and --batch >= 2", file=sys.stderr)
         return 2
     try:
         task = mc.tasks.get(args.task)
@@ -75,13 +77,18 @@ def main(argv=None) -> int:
         return 2
     if args.duration is not None:
         task = dataclasses.replace(task, duration=args.duration)
-    options = mc.FitnessOptions(orientation_weight=args.orientation_weight, joint_weight=args.joint_weight)
+    options = mc.FitnessOptions(
+        orientation_weight=args.orientation_weight,
+        joint_weight=args.joint_weight,
+        native_iterations=args.native_iterations,
+    )
     rng = np.random.default_rng(0)
     result = {
         "task": task.name,
         "knots": args.knots,
         "height": args.height,
         "tag": args.tag,
+        "native_iterations": args.native_iterations,
         "device_kind": jax.devices()[0].device_kind,
         "backends": {},
     }
@@ -113,7 +120,9 @@ def main(argv=None) -> int:
         result["backends"][backend] = entry
     basis = mc.make_basis(knots.shape[0], task.duration, task.control_dt)
     ctrl = np.asarray(task.action_to_ctrl(mc.decode(basis, knots[None])))[0]
-    qpos = _native.mj_step_qpos(task, ctrl, env=mc.EnvParams(box_height=args.height))
+    # At the native backend's solver cap: the float64 reference of that backend.
+    cap = args.native_iterations
+    qpos = _native.mj_step_qpos(task, ctrl, iterations=cap, env=mc.EnvParams(box_height=args.height))
     final = qpos[-1]
     c_row = {
         "success": bool(task.trajectory_success(qpos)),
@@ -124,7 +133,7 @@ def main(argv=None) -> int:
     if "native" in args.backends:
         fitness = mc.make_fitness(task, knots.shape[0], "native", options=options)
         m = jax.jit(lambda k: fitness.metrics(k, args.height, trajectory=True))(knots[None])
-        qpos = mc.check.replay_controls(task, np.asarray(m.controls[0]), args.height)
+        qpos = mc.check.replay_controls(task, np.asarray(m.controls[0]), args.height, iterations=cap)
         scored = np.asarray(m.trajectory[0])
         s_row = {
             "success": bool(task.trajectory_success(qpos)),

@@ -363,7 +363,9 @@ def test_replay_tiny(tmp_path):
     np.testing.assert_allclose(result["float64_mj_step"]["final_position"], alone, atol=1e-3)
     # The native evaluation's own controls, stepped through mj_step, repeat it exactly.
     assert result["scored_controls_mj_step"]["max_abs_qpos_difference"] == 0.0
+    assert result["native_iterations"] == mc.NATIVE_ITERATIONS
     assert replay.main([*args[:-2], "--batch", "1", "--out", str(out)]) == 2
+    assert replay.main([*args[:-2], "--native-iterations", "0", "--out", str(out)]) == 2
     assert replay.main(["--knots", f"{knots}:missing", "--height", "0", "--out", str(out)]) == 2
     np.savez(knots, k=np.zeros(20, np.float32))
     assert replay.main(["--knots", f"{knots}:k", "--height", "0", "--out", str(out)]) == 2
@@ -540,8 +542,11 @@ def test_end_pose_names_what_touches_the_box_at_the_end(tmp_path, capsys, monkey
     results = Path(__file__).resolve().parents[1] / "benchmarks" / "results"
     h100 = results / "laikago_h100_mjx_fast_preset_from_flat_seed1"
     out = tmp_path / "e.json"
-    assert end_pose.main(["--run", str(h100), "--run", str(h100), "--out", str(out)]) == 0
+    # At the scene's 4 solver iterations, the C replay these ends were recorded with (docs/RESULTS.md).
+    at4 = ["--native-iterations", "4"]
+    assert end_pose.main(["--run", str(h100), "--run", str(h100), *at4, "--out", str(out)]) == 0
     result = json.loads(out.read_text())  # the second record's bests, the same knots, not again
+    assert result["fitness_options"]["native_iterations"] == 4
     rows = result["rows"]
     assert [(r["stage"], r["height_m"]) for r in rows] == [(1, 0.05), (2, 0.1)]  # flat ground skipped
     assert all(r["success_here"] for r in rows)
@@ -582,6 +587,7 @@ def test_end_pose_names_what_touches_the_box_at_the_end(tmp_path, capsys, monkey
         ["--run", str(h100), "--min-height", "0.2"],  # no solved stage that high
         ["--run", str(h100), "--min-height", "-1"],
         ["--run", str(h100), "--preset", "nope"],
+        ["--run", str(h100), "--native-iterations", "0"],
     ):
         assert end_pose.main([*bad, "--out", str(out)]) == 2, bad
         assert capsys.readouterr().err.startswith("error: ")
