@@ -568,8 +568,20 @@ def apply_env_host(model: mujoco.MjModel, env: EnvParams, task: Task) -> None:
 
 
 def with_solver(task: Task, iterations: int | None = None, ls_iterations: int | None = None) -> Task:
-    """A copy of ``task`` whose models use other constraint-solver iteration counts."""
-    return dataclasses.replace(task, solver=(iterations, ls_iterations))
+    """A copy of ``task`` whose models use other constraint-solver iteration counts.
+
+    The same ``task`` and counts give the same copy, so fitnesses built from them share its
+    host state (the native backend's thread pool, the cached models).
+    """
+    key = (id(task), iterations, ls_iterations)
+    hit = _solver_copies.get(key)
+    if hit is None or hit[0] is not task:
+        hit = (task, dataclasses.replace(task, solver=(iterations, ls_iterations)))
+        _solver_copies[key] = hit  # holds ``task`` too, so its id is not reused while cached
+    return hit[1]
+
+
+_solver_copies: dict[tuple[int, int | None, int | None], tuple[Task, Task]] = {}
 
 
 @functools.cache

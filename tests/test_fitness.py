@@ -214,6 +214,10 @@ def test_native_backend_runs_c_mujoco_at_its_converged_cap(short_laikago):
     assert cap(iterations=3, native_iterations=7) == 3  # the explicit cap wins, on either backend
     assert cap("mjx") == 4 and cap("mjx", native_iterations=7) == 4 and cap("mjx", iterations=3) == 3
     assert cap(task=mc.tasks.with_solver(short_laikago, 9)) == 9  # a task's own solver is kept
+    # Two native fitnesses of one task share one solver copy, and so one native thread pool.
+    assert (
+        mc.make_fitness(short_laikago, 20, "native").task is mc.make_fitness(short_laikago, 5, "native").task
+    )
     for bad in (0, True, 2.5):
         with pytest.raises(ValueError, match="native_iterations"):
             mc.FitnessOptions(native_iterations=bad)
