@@ -12,6 +12,7 @@ import datetime
 import json
 import os
 import sys
+import tempfile
 from pathlib import Path
 
 from experiments._args import AUTO_MJX_MIN_ROLLOUTS, build_parser
@@ -258,12 +259,16 @@ def _check_config(args, mc):
 
 
 def _writable_folder(folder: Path, what: str) -> None:
-    """Make ``folder`` if missing and check that it takes files; else fail naming ``what``."""
+    """Make ``folder`` if missing and check that it takes files; else fail naming ``what``.
+
+    The probe file is private to this call (``tempfile``): runs started together may share a
+    folder, a ``--compile-cache`` above all, and must not remove each other's probe.
+    """
     try:
         folder.mkdir(parents=True, exist_ok=True)
-        probe = folder / ".write-test"
-        probe.write_text("")
-        probe.unlink()
+        fd, probe = tempfile.mkstemp(prefix=".write-test-", dir=folder)
+        os.close(fd)
+        os.unlink(probe)
     except OSError as e:
         _fail(f"cannot write to {what}{folder}: {e.strerror or e}")
 

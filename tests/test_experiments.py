@@ -508,6 +508,29 @@ def test_unwritable_compile_cache_exits_2(tmp_path, capsys):
     assert jax.config.jax_compilation_cache_dir is None  # refused before anything was changed
 
 
+def test_runs_started_together_can_share_a_compile_cache_folder(tmp_path):
+    # Two runs launched at once on one GPU host, one --compile-cache: each checks the folder takes
+    # files. With one probe name for all, one run removed the other's probe and that run refused
+    # the folder ("No such file or directory"). Threads race the check here as processes did.
+    import threading
+
+    cache, failures = tmp_path / "cache", []
+
+    def check():
+        for _ in range(300):
+            try:
+                _cli._writable_folder(cache, "the --compile-cache folder ")
+            except SystemExit as e:
+                failures.append(e)
+
+    threads = [threading.Thread(target=check) for _ in range(4)]
+    for t in threads:
+        t.start()
+    for t in threads:
+        t.join()
+    assert failures == [] and list(cache.iterdir()) == []
+
+
 def test_compile_cache_is_written_and_then_read(tmp_path):
     """In processes of their own (jax reads the setting once, at its first compile): the first run
     stores its programs, the second, of the same shapes, loads them (jax's debug log says so for
