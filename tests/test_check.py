@@ -1279,6 +1279,81 @@ def test_the_warp_run_at_population_4096_seed1_replays_converged_as_recorded(lai
     _assert_outcomes_as_recorded(got, [r["success"] for r in recorded], name)
 
 
+def test_taller_boxes_jumps_clear_the_lower_boxes_in_converged_c_mujoco(laikago):
+    # benchmarks/results/height_tolerance_laikago_seed3_converged_span0.15_cpu.json (docs/RESULTS.md):
+    # seed 3's stage bests for the 0.25 to 0.35 m boxes, scored at the converged default cap, each
+    # succeed on the 0.20 m box, where the population-4096 runs stalled; none succeeds 50 mm above
+    # its own box. So the 0.20 m box is solvable in this physics and the wall there is the search's.
+    record = _result_json("height_tolerance_laikago_seed3_converged_span0.15_cpu.json")
+    assert record["fitness_options"]["native_iterations"] == mc.NATIVE_ITERATIONS
+    rows = {round(r["height_m"], 4): r for r in record["rows"]}
+    task, _ = _fast_preset_fitness(laikago)
+    fitness = mc.make_fitness(task, 20, "native", options=mc.FitnessOptions(**record["fitness_options"]))
+    name = "laikago_native_fast_preset_from_flat_seed3_knots.npz"
+    for stage, height in [(5, 0.25), (6, 0.275), (8, 0.325), (9, 0.35)]:
+        row = rows[height]
+        at = {round(h, 4): ok for h, ok in zip(row["heights_m"], row["success"], strict=True)}
+        assert at[0.2] and not any(ok for h, ok in at.items() if h >= height + 0.05), (height, at)
+        knots = _result_knots(name, f"curriculum_stage{stage}_best_knots")
+        got = [bool(fitness.metrics(knots[None], h).success[0]) for h in (0.2, height + 0.05)]
+        assert got == [True, False], height
+
+
+def test_the_runs_from_seed3s_converged_jump_stop_in_front_of_the_0375m_box(laikago):
+    # From seed 3's 0.325 m jump (docs/RESULTS.md): Warp at population 4096 on one H100 and C MuJoCo
+    # at 20 iterations at population 256 on its host both solve 0.325 and 0.35 m at once and then
+    # stand in front of the 0.375 m box, forefeet on its edge, a calm end that C MuJoCo on this CPU
+    # scores as recorded. The 4096 run's 0.35 m best passes its converged C replay there and here.
+    warp = "laikago_h100_warp_4096_from_seed3_0.325m"
+    native = "laikago_h100host_native20_256_from_seed3_0.325m"
+    task, _ = _fast_preset_fitness(laikago)
+    fitness = None
+    for name, population in [(warp, 4096), (native, 256)]:
+        record = _result_json(f"{name}_metrics.json")
+        jsonschema.validate(record, report.METRICS_SCHEMA)
+        config = mc.CurriculumConfig.from_dict(_result_json(f"{name}_config.json")["config"])
+        assert config.population == population and config.fitness_options.native_iterations == 20
+        fitness = fitness or mc.make_fitness(task, 20, "native", options=config.fitness_options)
+        stages = record["curriculum"]["stages"]
+        assert [(s["env"]["box_height"], s["success"], s["generations"]) for s in stages[:2]] == [
+            (0.325, True, 0),
+            (0.35, True, 0),
+        ]
+        stopped = record["curriculum"]["stopped"]
+        last = stages[2] if len(stages) > 2 else stopped
+        assert last["env"]["box_height"] == pytest.approx(0.375)
+        key = "curriculum_stage2_best_knots" if len(stages) > 2 else "curriculum_stopped_best_knots"
+        m = fitness.metrics(_result_knots(f"{name}_knots.npz", key)[None], 0.375)
+        assert not bool(m.success[0]) and float(m.final_position[0, 0]) < 0.5  # in front of the box
+        assert float(m.utility[0]) == pytest.approx(last["best_utility"], abs=0.1)
+    record = _result_json(f"{warp}_metrics.json")["curriculum"]["stages"]
+    assert record[1]["check"]["replay"]["success"] and not record[2]["success"]
+    m = fitness.metrics(_result_knots(f"{warp}_knots.npz", "curriculum_stage1_best_knots")[None], 0.35)
+    assert bool(m.success[0])
+
+
+def test_population_256_in_converged_c_mujoco_stalls_at_020m_from_the_4096_runs_jump(laikago):
+    # From the population-4096 Warp run's seed-1 0.15 m jump, C MuJoCo at 20 iterations at
+    # population 256 (the H100 host's cores) did not solve the 0.20 m box in 300 generations and
+    # three restarts either: the stall there is not the large population's (docs/RESULTS.md).
+    name = "laikago_h100host_native20_256_from_warp_seed1_0.15m"
+    record = _result_json(f"{name}_metrics.json")
+    jsonschema.validate(record, report.METRICS_SCHEMA)
+    config = mc.CurriculumConfig.from_dict(_result_json(f"{name}_config.json")["config"])
+    assert (config.backend, config.population, config.fitness_options.native_iterations) == (
+        "native",
+        256,
+        20,
+    )
+    stages = record["curriculum"]["stages"]
+    assert [s["success"] for s in stages] == [True, False] and stages[1]["generations"] == 300
+    task, _ = _fast_preset_fitness(laikago)
+    fitness = mc.make_fitness(task, 20, "native", options=config.fitness_options)
+    m = fitness.metrics(_result_knots(f"{name}_knots.npz", "curriculum_stage1_best_knots")[None], 0.2)
+    assert not bool(m.success[0])
+    assert float(m.utility[0]) == pytest.approx(stages[1]["best_utility"], abs=0.1)
+
+
 def test_the_cheetah_gpu_baseline_at_population_2048_is_as_recorded(cheetah):
     # The cheetah's fast preset's direct search on one H200 (MJX, population 2048), its whole 780
     # generations over three device calls (docs/RESULTS.md): not solved; its best stands still in
