@@ -416,6 +416,35 @@ def test_height_tolerance_tiny(tmp_path, capsys):
         assert capsys.readouterr().err.startswith("error: ")
 
 
+def test_jump_height_searches_the_trunks_peak_per_force_limit(tmp_path, capsys):
+    from benchmarks import jump_height
+
+    out = tmp_path / "j.json"
+    args = ["--population", "8", "--generations", "3", "--duration", "0.3", "--force-scales", "1", "0.05"]
+    assert jump_height.main([*args, "--out", str(out)]) == 0
+    result = json.loads(out.read_text())
+    assert result["options"]["native_iterations"] == mc.NATIVE_ITERATIONS
+    strong, weak = result["rows"]
+    assert (strong["force_scale"], weak["force_scale"]) == (1.0, 0.05)
+    for row in (strong, weak):
+        curve = row["best_per_generation_m"]
+        assert len(curve) == 3 and curve == sorted(curve)  # the best so far never falls
+        assert np.asarray(row["best_knots"]).shape == (20, 6)
+        if row["upright"]:  # its score was its height: the replay of the best repeats it
+            assert row["best_peak_m"] == pytest.approx(curve[-1], abs=1e-5)
+        assert row["rise_m"] == pytest.approx(row["best_peak_m"] - result["standing_m"])
+    # Servos at full strength lift the trunk above where it stands; at 5 % they cannot hold it up.
+    assert strong["upright"] and strong["rise_m"] > 0.0
+    assert weak["best_peak_m"] < strong["best_peak_m"]
+    assert "force scale" in capsys.readouterr().out
+    for bad in (["--population", "1"], ["--force-scales", "0"], ["--min-upright", "2"], ["--sigma", "0"]):
+        assert jump_height.main([*bad, "--generations", "1"]) == 2, bad
+        assert capsys.readouterr().err.startswith("error: ")
+    with pytest.raises(SystemExit) as exc:  # argparse refuses an unknown task, with its exit code 2
+        jump_height.main(["--task", "nope"])
+    assert exc.value.code == 2
+
+
 def test_height_tolerance_of_a_run_record(tmp_path, capsys):
     from benchmarks import height_tolerance
 
