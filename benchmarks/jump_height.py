@@ -20,10 +20,10 @@ The native backend (C MuJoCo, float64, at ``--native-iterations``) scores it
 by default; ``--backend mjx`` on a GPU. Prints one row per scale and writes
 JSON: the machine, the options, the home pose's standing height (the trunk's
 height at the end of an episode with the home pose held; ``rise_m`` is measured
-from it), and per scale the best height, its uprightness and the best per
-generation. A search's
-best is a lower bound on what the actuators can do, not their limit. Asserts
-nothing.
+from it), and per scale the best height, its uprightness, the best per
+generation and the wall time (the first scale's includes the one compile). A
+search's best is a lower bound on what the actuators can do, not their limit.
+Asserts nothing.
 """
 
 from __future__ import annotations
