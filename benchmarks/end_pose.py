@@ -106,6 +106,11 @@ def main(argv=None) -> int:
             print(f"skipped {run}: {message}", file=sys.stderr)
     if not jumps:
         return fail(f"no solved stage on a box of {args.min_height} m or more in --run {', '.join(runs)}")
+    try:  # a run searched through the independent action map holds 12-D knots
+        task, lifted = mc.tasks.match_knots(task, [k for _, k, _, _ in jumps])
+    except ValueError as e:
+        return fail(str(e))
+    jumps = [(spec, k, h, extra) for (spec, _, h, extra), k in zip(jumps, lifted, strict=True)]
     fitnesses = {}
     rows = []
     seen = set()

@@ -220,6 +220,11 @@ def main(argv=None) -> int:
         return fail(str(e) if not isinstance(e, KeyError) else f"a stage record lacks {e}")
     if not loaded:
         return fail(f"no solved stage on a box of {args.min_height} m or more in --run {', '.join(args.run)}")
+    try:  # a run searched through the independent action map holds 12-D knots
+        task, lifted = mc.tasks.match_knots(task, [k for _, k, _, _ in loaded])
+    except ValueError as e:
+        return fail(str(e))
+    loaded = [(spec, k, h, extra) for (spec, _, h, extra), k in zip(loaded, lifted, strict=True)]
     n = args.num_points or loaded[0][1].shape[0]
     for spec, knots, h, _ in loaded:
         if knots.shape != (n, task.action_dim):

@@ -69,6 +69,8 @@ def main(argv=None) -> int:
     try:
         task = mc.tasks.get(args.task)
         knots = _load(args.knots)
+        if knots.ndim == 2:  # a run searched through the independent action map holds 12-D knots
+            task, (knots,) = mc.tasks.match_knots(task, [knots])
     except (ValueError, OSError, KeyError) as e:
         print(f"error: {e}", file=sys.stderr)
         return 2

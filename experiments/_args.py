@@ -327,6 +327,15 @@ def build_parser(task_name: str, description: str) -> argparse.ArgumentParser:
         help="the success test also asks that no part of the robot touch the box in the last state: "
         "all four feet off it, not stretched from its top to the floor beyond (default: not tested)",
     )
+    p.add_argument(
+        "--action-map",
+        choices=("mirrored", "independent"),
+        help="what the search's action drives: 'mirrored' (the default, the paper's: the Laikago's left "
+        "and right legs take one 6-D action, the hip's sign flipped) or 'independent' (one action "
+        "dimension per actuator: 12 for the Laikago, 240 parameters at N = 20; the cheetah's map is "
+        "that already). --init-from knots of the mirrored map are carried over exactly. A resumed run "
+        "keeps its folder's map",
+    )
     p.add_argument("--duration", type=float, help=argparse.SUPPRESS)  # tests only: shorter episodes
     p.add_argument("--out", type=Path, help="run folder (default runs/<task>-<timestamp>/)")
     p.add_argument("--resume", action="store_true", help="continue the run in --out from its checkpoints")

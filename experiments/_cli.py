@@ -363,12 +363,12 @@ def _status(args, task_name: str) -> int:
     from experiments._status import status_lines
 
     config = mc.CurriculumConfig.from_dict(saved["config"])
-    task = mc.tasks.get(task_name)
+    task, _ = mc.tasks.with_action_map(mc.tasks.get(task_name), saved.get("action_map", "mirrored"))
     k = config.generations
     baseline = config.baseline_generations(task)
     print(
         f"{args.out}: {task_name}, preset {saved['preset']}, backend {config.backend}, population "
-        f"{config.resolved_population(task)}, seed {config.seed}"
+        f"{config.resolved_population(task)}, seed {config.seed}, action map {saved.get('action_map', 'mirrored')}"
     )
     skip = [n for n in ("curriculum", "baseline") if saved.get(f"skip_{n}")]
     for line in status_lines(args.out, k, baseline, skip):
@@ -429,8 +429,12 @@ def main(task_name: str, description: str, argv=None) -> int:
 
     task = resolve_task(args, mc.tasks.get(task_name))
     out = _prepare_out(args, task_name)
+    own_action_dim = task.action_dim
     if args.resume:
         saved = json.loads((out / "config.json").read_text())
+        if args.action_map is not None and args.action_map != saved.get("action_map", "mirrored"):
+            _fail(f"--action-map {args.action_map}: {out} was run with {saved.get('action_map', 'mirrored')}")
+        task, _ = mc.tasks.with_action_map(task, saved.get("action_map", "mirrored"))
         if saved.get("max_body_contact") is not None:
             task = dataclasses.replace(task, max_body_contact=saved["max_body_contact"])
         task = dataclasses.replace(task, end_off_box=bool(saved.get("end_off_box", False)))
@@ -450,9 +454,15 @@ def main(task_name: str, description: str, argv=None) -> int:
         args.no_video = args.no_video or saved.get("no_video", False)
         initial = saved.get("initial_knots")
     else:
+        task, lift = mc.tasks.with_action_map(task, args.action_map or "mirrored")
         config = resolve_config(args, task, mc)
         initial = _load_initial_knots(args.init_from) if args.init_from else None
         shape = (config.num_points, task.action_dim)
+        mirrored_shape = (config.num_points, own_action_dim)
+        if initial is not None and task.action_dim != own_action_dim and np.shape(initial) == mirrored_shape:
+            # Knots of the task's own (mirrored) map: the same controls through the independent one.
+            initial = np.asarray(initial) @ lift.T
+            print(f"--init-from: {own_action_dim}-D knots carried to the {task.action_dim}-D action map")
         if initial is not None and np.shape(initial) != shape:
             _fail(f"--init-from knots have shape {np.shape(initial)}, this run needs {shape}")
         saved = {
@@ -466,11 +476,15 @@ def main(task_name: str, description: str, argv=None) -> int:
             "duration": task.duration,
             "max_body_contact": args.max_body_contact,
             "end_off_box": task.end_off_box,
+            "action_map": args.action_map or "mirrored",
             "initial_knots": None if initial is None else np.asarray(initial).tolist(),
         }
         (out / "config.json").write_text(json.dumps(saved, indent=2))
     population = config.resolved_population(task)
-    print(f"task {task.name}: T = {task.duration} s, {task.num_steps} control steps of {task.control_dt} s")
+    print(
+        f"task {task.name}: T = {task.duration} s, {task.num_steps} control steps of {task.control_dt} s; "
+        f"action map {saved.get('action_map', 'mirrored')} ({task.action_dim}-D)"
+    )
     if np.isfinite(task.max_body_contact):
         print(f"success test: the torso may touch the box for at most {task.max_body_contact} s")
     if task.end_off_box:

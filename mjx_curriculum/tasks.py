@@ -24,15 +24,24 @@ from mjx_curriculum import constants as C
 from mjx_curriculum._mjx import mjx
 
 __all__ = [
+    "ACTION_MAPS",
     "EnvParams",
     "Task",
+    "action_map",
     "apply_env_host",
     "get",
+    "match_knots",
     "names",
+    "with_action_map",
     "with_box_height",
     "with_env",
     "with_solver",
 ]
+
+# Action maps a task can search through (with_action_map): "mirrored" is the task's own (the
+# Laikago's 6-D left/right-mirrored action, as in the paper); "independent" gives every actuator
+# its own action dimension (12 for the Laikago; the cheetah's map is that already).
+ACTION_MAPS = ("mirrored", "independent")
 
 
 @struct.dataclass
@@ -132,6 +141,11 @@ class Task:
     end_off_box: bool = False
 
     def __post_init__(self):
+        if np.ndim(self.mirror) != 2 or np.shape(self.mirror) != (len(self.joint_names), self.action_dim):
+            raise ValueError(
+                f"mirror must have shape (nu, action_dim) = ({len(self.joint_names)}, {self.action_dim}), "
+                f"got {np.shape(self.mirror)}"
+            )
         if not isinstance(self.end_off_box, bool):
             raise ValueError(f"end_off_box must be a bool, got {self.end_off_box!r}")
         if not (self.max_body_contact >= 0):  # also refuses NaN
@@ -582,6 +596,79 @@ def with_solver(task: Task, iterations: int | None = None, ls_iterations: int | 
 
 
 _solver_copies: dict[tuple[int, int | None, int | None], tuple[Task, Task]] = {}
+
+
+def action_map(task: Task) -> str:
+    """``"independent"`` when every actuator has its own action dimension, else ``"mirrored"``."""
+    independent = task.action_dim == len(task.joint_names) and np.array_equal(
+        task.mirror, np.eye(task.action_dim)
+    )
+    return "independent" if independent else "mirrored"
+
+
+def with_action_map(task: Task, name: str) -> tuple[Task, np.ndarray]:
+    """``task`` searched through another action map, and the matrix that carries its knots there.
+
+    Args:
+      task: a registered task (its own map is ``"mirrored"``).
+      name: one of :data:`ACTION_MAPS`. ``"mirrored"`` returns ``task`` itself;
+        ``"independent"`` a copy whose action is one offset per actuator
+        (``action_dim = nu``, ``mirror`` the identity; same ``action_scale``).
+
+    Returns:
+      ``(task', lift)``: ``lift`` ``(action_dim', action_dim)`` maps the
+      original task's knots to knots of ``task'`` that give the same controls
+      (``knots' = knots @ lift.T``; the RBF interpolation is linear, so the
+      interpolated controls agree too). The same ``task`` and name give the
+      same copy, so fitnesses built from it share its host state.
+    """
+    if name not in ACTION_MAPS:
+        raise ValueError(f"unknown action map {name!r}; valid: {', '.join(ACTION_MAPS)}")
+    if name == "mirrored" or action_map(task) == "independent":
+        return task, np.eye(task.action_dim)
+    key = (id(task), name)
+    hit = _action_map_copies.get(key)
+    if hit is None or hit[0] is not task:
+        nu = len(task.joint_names)
+        hit = (task, dataclasses.replace(task, action_dim=nu, mirror=np.eye(nu)))
+        _action_map_copies[key] = hit  # holds ``task`` too, so its id is not reused while cached
+    return hit[1], np.asarray(task.mirror, np.float64)
+
+
+_action_map_copies: dict[tuple[int, str], tuple[Task, Task]] = {}
+
+
+def match_knots(task: Task, knots: list[np.ndarray]) -> tuple[Task, list[np.ndarray]]:
+    """One action map for knots of either of ``task``'s maps, e.g. a run folder's of unknown map.
+
+    Knots whose last axis is ``task.action_dim`` fit ``task``; knots of width
+    ``nu`` (the independent map's) need the independent copy. When any do, the
+    copy is returned and the others are carried to it exactly (:func:`with_action_map`).
+
+    Args:
+      task: a task in its own map.
+      knots: arrays ``(..., N, width)``.
+
+    Returns:
+      ``(task', knots')``.
+
+    Raises:
+      ValueError: a width that is neither map's.
+    """
+    nu = len(task.joint_names)
+    widths = {np.shape(k)[-1] if np.ndim(k) else None for k in knots}
+    bad = sorted(str(w) for w in widths - {task.action_dim, nu})
+    if bad:
+        raise ValueError(
+            f"knots of {task.name} must have {task.action_dim} (mirrored) or {nu} (independent) "
+            f"columns, got {', '.join(bad)}"
+        )
+    if nu == task.action_dim or nu not in widths:
+        return task, list(knots)
+    independent, lift = with_action_map(task, "independent")
+    return independent, [
+        k if np.shape(k)[-1] == nu else np.asarray(k) @ lift.T.astype(np.asarray(k).dtype) for k in knots
+    ]
 
 
 @functools.cache

@@ -764,3 +764,40 @@ def test_a_native_run_keeps_jax_on_the_cpu(run_folder, tmp_path, monkeypatch):
     # A folder with no config: left to the folder check, which fails with its own message.
     monkeypatch.delenv("JAX_PLATFORMS")
     assert not _cli._native_jax_on_cpu(parser.parse_args(["--out", str(tmp_path), "--resume"]))
+
+
+def test_independent_action_map_carries_mirrored_knots_and_its_resume_keeps_it(tmp_path, capsys):
+    rng = np.random.default_rng(0)
+    start = (0.1 * rng.standard_normal((20, 6))).astype(np.float32)
+    np.savez(tmp_path / "k.npz", start=start)
+    out = tmp_path / "run"
+    flags = ["--backend", "native", "--population", "4", "--generations", "2", "--stages", "1"]
+    flags += ["--duration", "0.04", "--skip-baseline", "--no-video", "--no-check", "--out", str(out)]
+    init = ["--init-from", f"{tmp_path / 'k.npz'}:start"]
+    assert _cli.main("laikago_jump", "t", [*flags, *init, "--action-map", "independent"]) == 0
+    printed = capsys.readouterr().out
+    assert (
+        "6-D knots carried to the 12-D action map" in printed and "action map independent (12-D)" in printed
+    )
+    saved = json.loads((out / "config.json").read_text())
+    assert saved["action_map"] == "independent"
+    lifted = np.asarray(saved["initial_knots"])
+    assert lifted.shape == (20, 12)
+    # The right legs' hips take the mirrored action's hip with its sign flipped; all else is copied.
+    laikago = mc.tasks.get("laikago_jump")
+    np.testing.assert_allclose(lifted, start @ laikago.mirror.T, rtol=1e-6)
+    np.testing.assert_allclose(lifted[:, 0], -start[:, 0], rtol=1e-6)  # FR hip (qpos order FR, FL, RR, RL)
+    np.testing.assert_allclose(lifted[:, 3], start[:, 0], rtol=1e-6)  # FL hip
+    np.testing.assert_allclose(lifted[:, 7], start[:, 4], rtol=1e-6)  # RR thigh: the rear thigh as is
+    knots = np.load(out / "best_knots.npz")["curriculum_stage0_best_knots"]
+    assert knots.shape == (20, 12)
+    # A resume keeps the folder's map; asking it for another is refused.
+    assert _cli.main("laikago_jump", "t", ["--out", str(out), "--resume"]) == 0
+    assert "action map independent (12-D)" in capsys.readouterr().out
+    with pytest.raises(SystemExit) as e:
+        _cli.main("laikago_jump", "t", ["--out", str(out), "--resume", "--action-map", "mirrored"])
+    assert e.value.code == 2 and "was run with independent" in capsys.readouterr().err
+    # A bad map name is one line and exit code 2.
+    with pytest.raises(SystemExit) as e:
+        _cli.main("laikago_jump", "t", [*flags[:-1], str(tmp_path / "b"), "--action-map", "diagonal"])
+    assert e.value.code == 2 and "--action-map" in capsys.readouterr().err

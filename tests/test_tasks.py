@@ -189,6 +189,51 @@ def test_action_map_mirrors_left_right(laikago):
     )
 
 
+def test_independent_action_map_gives_the_mirrored_controls_and_physics(short_laikago, cheetah):
+    task, lift = tasks_lib.with_action_map(short_laikago, "independent")
+    assert task.action_dim == 12 and tasks_lib.action_map(task) == "independent"
+    assert tasks_lib.action_map(short_laikago) == "mirrored"
+    # One copy per task, so fitnesses built from it share its host state.
+    assert tasks_lib.with_action_map(short_laikago, "independent")[0] is task
+    assert tasks_lib.with_action_map(short_laikago, "mirrored")[0] is short_laikago
+    assert tasks_lib.with_action_map(cheetah, "independent")[0] is cheetah  # already one action per actuator
+    rng = np.random.default_rng(1)
+    knots6 = (0.3 * rng.standard_normal((3, 20, 6))).astype(np.float32)
+    knots12 = knots6 @ lift.T.astype(np.float32)
+    basis = mc.make_basis(20, short_laikago.duration, short_laikago.control_dt)
+    ctrl6 = short_laikago.action_to_ctrl(mc.decode(basis, jnp.asarray(knots6)))
+    ctrl12 = task.action_to_ctrl(mc.decode(basis, jnp.asarray(knots12)))
+    np.testing.assert_allclose(np.asarray(ctrl12), np.asarray(ctrl6), atol=1e-6)
+    # The same controls are the same rollout: equal utilities in C MuJoCo.
+    u6 = mc.make_fitness(short_laikago, 20, "native")(jnp.asarray(knots6), 0.1)
+    u12 = mc.make_fitness(task, 20, "native")(jnp.asarray(knots12), 0.1)
+    np.testing.assert_allclose(np.asarray(u12), np.asarray(u6), rtol=1e-5)
+    # An asymmetric action is one the mirrored map cannot make.
+    one_leg = np.zeros(12, np.float32)
+    one_leg[C.LAIKAGO_JOINTS.index("FL_thigh")] = 0.2
+    off = np.asarray(task.action_to_ctrl(jnp.asarray(one_leg))) - task.home_ctrl
+    assert off[C.LAIKAGO_JOINTS.index("FL_thigh")] == pytest.approx(0.2, abs=1e-6)
+    assert off[C.LAIKAGO_JOINTS.index("FR_thigh")] == pytest.approx(0.0, abs=1e-7)
+    with pytest.raises(ValueError, match="unknown action map 'diagonal'"):
+        tasks_lib.with_action_map(short_laikago, "diagonal")
+
+
+def test_match_knots_lifts_mirrored_knots_beside_independent_ones(laikago):
+    k6, k12 = np.ones((20, 6), np.float32), np.zeros((20, 12), np.float32)
+    task, (a,) = tasks_lib.match_knots(laikago, [k6])
+    assert task is laikago and a is k6
+    task, (a, b) = tasks_lib.match_knots(laikago, [k6, k12])
+    assert task.action_dim == 12 and b is k12
+    np.testing.assert_allclose(a, k6 @ laikago.mirror.T)
+    with pytest.raises(ValueError, match="6 \\(mirrored\\) or 12 \\(independent\\) columns, got 7"):
+        tasks_lib.match_knots(laikago, [np.zeros((20, 7))])
+
+
+def test_task_refuses_a_mirror_of_the_wrong_shape(laikago):
+    with pytest.raises(ValueError, match="mirror must have shape"):
+        dataclasses.replace(laikago, action_dim=12)
+
+
 def test_success_test(laikago):
     q = jnp.asarray(laikago.home_qpos)
     assert not bool(laikago.is_success(q))  # at the start
