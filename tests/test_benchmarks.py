@@ -666,3 +666,42 @@ def test_recorded_warp_chunk_throughput_is_as_quoted(name, card, quoted):
     for pop in {p for _, p in rows}:
         chunked = [rows[(k, pop)]["steps_per_s"] for k in (1, 50, 100) if (k, pop) in rows]
         assert chunked == sorted(chunked)
+
+
+def test_neighbourhood_classes_where_a_jumps_perturbations_end(tmp_path, capsys):
+    from benchmarks import neighbourhood
+
+    results = Path(__file__).resolve().parents[1] / "benchmarks" / "results"
+    knots = results / "laikago_h100_warp_4096_from_seed3_0.325m_knots.npz"
+    out = tmp_path / "n.json"
+    # At sigma 0 every draw is the jump: the Warp run's 0.35 m best, which C MuJoCo at 20 lands.
+    jump = f"{knots}:curriculum_stage1_best_knots@0.35"
+    args = ["--jump", jump, "--box", "0.35", "--sigma", "0", "--draws", "3", "--batch", "2"]
+    assert neighbourhood.main([*args, "--out", str(out)]) == 0
+    result = json.loads(out.read_text())
+    assert result["jump"]["class"] == "success" and result["options"]["action_map"] == "mirrored"
+    rows = result["classes"]
+    assert rows["success"]["count"] == 3 and sum(r["count"] for r in rows.values()) == 3
+    assert rows["success"]["best_utility"] == pytest.approx(result["jump"]["utility"], abs=1e-6)
+    assert rows["success"]["median_utility"] == pytest.approx(result["jump"]["utility"], abs=1e-6)
+    # Carried to the independent map it is the same motion, so the same score, up to the float32
+    # rounding of the 12-D interpolation (its sums run in another order) grown over a 4 s jump.
+    assert neighbourhood.main([*args, "--action-map", "independent", "--out", str(out)]) == 0
+    independent = json.loads(out.read_text())
+    assert independent["options"]["action_map"] == "independent"
+    assert independent["jump"]["utility"] == pytest.approx(result["jump"]["utility"], abs=1e-3)
+    # The 0.375 m stage's retimed start stands in front of the box, and so do the draws around it at
+    # sigma 0.1 (all 512 of the recorded study's).
+    start = f"{knots}:curriculum_stage2_initial_knots@0.35"
+    args = ["--jump", start, "--box", "0.375", "--sigma", "0.1", "--draws", "3", "--out", str(out)]
+    assert neighbourhood.main(args) == 0
+    result = json.loads(out.read_text())
+    assert result["jump"]["class"] == "before" and result["jump"]["utility"] < -60
+    assert result["classes"]["before"]["count"] == 3
+    assert result["classes"]["before"]["best_utility"] < -60
+    assert "beyond_fallen" in capsys.readouterr().out
+    for bad in (["--sigma", "-1"], ["--draws", "0"], ["--box", "1"], ["--native-iterations", "0"]):
+        assert neighbourhood.main(["--jump", jump, "--box", "0.35", *bad]) == 2, bad
+        assert capsys.readouterr().err.startswith("error: ")
+    assert neighbourhood.main(["--jump", f"{knots}:nokey@0.35", "--box", "0.35"]) == 2
+    assert "has no array 'nokey'" in capsys.readouterr().err
