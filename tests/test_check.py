@@ -1784,3 +1784,87 @@ def test_the_cheetahs_direct_search_on_lower_boxes_is_as_recorded(cheetah):
     curricula = _result_json("time_to_solve_cheetah_cpu_native_fast_128x150_3seeds.json")["rows"]
     to_020 = [sum(r["generations_run"][:5]) for r in curricula if r["run"] == "curriculum"]
     assert len(to_020) == 3 and max(to_020) <= 300 < 150 * 5
+
+
+def test_the_independent_action_map_stops_in_front_of_the_0375m_box_too(laikago):
+    # From the mirrored runs' 0.35 m jumps carried to the 12-D map, Warp at population 4096 on one
+    # H100 and C MuJoCo at 20 iterations at population 256 on its host did not solve the 0.375 m box
+    # in 300 generations either (docs/RESULTS.md): each best stands in front of the box, a calm end
+    # that C MuJoCo on this CPU scores as recorded, and the search moved the legs apart from their
+    # mirror images, so the map's freedom was used.
+    task, _ = _fast_preset_fitness(laikago)
+    task, lift = mc.tasks.with_action_map(task, "independent")
+    fitness = None
+    for name, population, start in [
+        ("laikago_h100_warp_4096_independent_from_0.35m", 4096, "laikago_h100_warp_4096_from_seed3_0.325m"),
+        (
+            "laikago_h100host_native20_256_independent_from_0.35m",
+            256,
+            "laikago_h100host_native20_256_from_seed3_0.325m",
+        ),
+    ]:
+        record = _result_json(f"{name}_metrics.json")
+        jsonschema.validate(record, report.METRICS_SCHEMA)
+        saved = _result_json(f"{name}_config.json")
+        config = mc.CurriculumConfig.from_dict(saved["config"])
+        assert saved["action_map"] == "independent"
+        assert config.population == population and config.fitness_options.native_iterations == 20
+        # The start is the mirrored run's 0.35 m jump, carried over exactly.
+        mirrored = _result_knots(f"{start}_knots.npz", "curriculum_stage1_best_knots")
+        np.testing.assert_allclose(np.asarray(saved["initial_knots"]), mirrored @ lift.T, atol=1e-6)
+        stages = record["curriculum"]["stages"]
+        assert [(s["env"]["box_height"], s["success"], s["generations"]) for s in stages] == [
+            (0.35, True, 0),
+            (0.375, False, 300),
+        ]
+        assert record["curriculum"]["stopped"]["env"]["box_height"] == pytest.approx(0.3625)
+        fitness = fitness or mc.make_fitness(task, 20, "native", options=config.fitness_options)
+        knots = _result_knots(f"{name}_knots.npz", "curriculum_stage1_best_knots")
+        m = fitness.metrics(knots[None], 0.375)
+        assert not bool(m.success[0]) and float(m.final_position[0, 0]) < 0.4  # before the box's face
+        assert float(m.utility[0]) == pytest.approx(stages[1]["best_utility"], abs=0.1)
+        move = knots - _result_knots(f"{name}_knots.npz", "curriculum_stage0_best_knots")
+        mirrored_part = laikago.mirror @ np.linalg.pinv(laikago.mirror)  # projection onto the 6-D map's
+        unmirrored = move - move @ mirrored_part.T
+        assert 0.15 < np.linalg.norm(unmirrored) / np.linalg.norm(move) < 0.5
+
+
+def test_population_64_gets_over_the_0375m_box_with_or_without_the_stage_start_retime(laikago):
+    # The Warp run's retimed 0.375 m start stands in front of the box, and so do all 512 draws around
+    # it (benchmarks/results/neighbourhood_*), and the searches at populations 256 and 4096 stayed
+    # there. At population 64, C MuJoCo at 20 on the 2-core CPU, from the 0.35 m jump, three searches
+    # (no retime, seeds 0 and 1; retimed, seed 0, whose own start also ends in front of the box) did
+    # not solve the box in 300 generations either, but each best reaches its far edge, hind feet on
+    # the box and forefeet on the floor beyond, about 0.5 m from the goal (docs/RESULTS.md).
+    task, _ = _fast_preset_fitness(laikago)
+    fitness = None
+    for name, retime in [
+        ("laikago_cpu_native20_64_noretime_from_warp_0.35m", 0),
+        ("laikago_cpu_native20_64_noretime_from_warp_0.35m_seed1", 0),
+        ("laikago_cpu_native20_64_retimed_from_warp_0.35m", 5),
+    ]:
+        record = _result_json(f"{name}_metrics.json")
+        jsonschema.validate(record, report.METRICS_SCHEMA)
+        config = mc.CurriculumConfig.from_dict(_result_json(f"{name}_config.json")["config"])
+        assert (config.retime, config.population, config.fitness_options.native_iterations) == (
+            retime,
+            64,
+            20,
+        )
+        stages = record["curriculum"]["stages"]
+        assert [(s["env"]["box_height"], s["success"], s["generations"]) for s in stages] == [
+            (0.35, True, 0),
+            (0.375, False, 300),
+        ]
+        fitness = fitness or mc.make_fitness(task, 20, "native", options=config.fitness_options)
+        knots = _result_knots(f"{name}_knots.npz", "curriculum_stage1_best_knots")
+        m = fitness.metrics(knots[None], 0.375)
+        assert not bool(m.success[0])
+        assert float(m.utility[0]) == pytest.approx(stages[1]["best_utility"], abs=0.01)
+        assert float(m.final_position[0, 0]) > task.box_far_x - 0.02  # at the far edge, not in front
+        assert float(m.end_box_gap[0]) < 1e-3  # still touching the box
+        # Far above the large populations' bests at 0.375 m (-57.07 to -60.37, the runs above).
+        assert stages[1]["best_utility"] > -36
+        if retime:
+            start = _result_knots(f"{name}_knots.npz", "curriculum_stage1_initial_knots")
+            assert float(fitness.metrics(start[None], 0.375).final_position[0, 0]) < task.box_near_x
