@@ -22,9 +22,18 @@ RESULTS = Path(__file__).resolve().parents[1] / "benchmarks" / "results"
 # vector code follows the instruction set) can end a borderline jump elsewhere. Replayed on an AMD
 # Zen 1 (family 23), the recorded successes' utilities agree to 1e-7 to 4e-6 relative, yet one stage
 # best in each of four from-flat runs (seed 3 and 5 at 0.05 m, seed 4 at 0.25 m, seed 6 at 0.20 m)
-# and one box of a height sweep end elsewhere. So a record's outcomes must match in all places but
-# one: a change to the physics or the scoring moves many of them.
+# and one box of a height sweep end elsewhere. On an AMD Zen 3 (family 25) two of the 13 stage bests
+# of seed 7's backtracks flip: a 0.225 m success, and the last 0.2375 m failure, which ended 0.08 m
+# from the goal at 0.514 m/s against the settle test's 0.5. So a record's outcomes must match in all
+# places but one, and one more for each 12 outcomes (_flips_allowed): a change to the physics or the
+# scoring moves many of them, and the successes' utilities with them.
 FLIPS_ALLOWED = 1
+
+
+def _flips_allowed(count: int) -> int:
+    """How many of ``count`` recorded outcomes may flip on another CPU (``FLIPS_ALLOWED``)."""
+    return FLIPS_ALLOWED + count // 12
+
 
 # The recorded runs in benchmarks/results ran C MuJoCo at the scene's 4 Newton iterations, before the
 # converged cap (mc.NATIVE_ITERATIONS) became the native default: their records are reproduced on
@@ -517,9 +526,9 @@ class _RecordedEnd(NamedTuple):
 
 
 def _assert_outcomes_as_recorded(got, recorded, what):
-    """``got`` and ``recorded`` (successes) agree in all but ``FLIPS_ALLOWED`` places."""
+    """``got`` and ``recorded`` (successes) agree in all but ``_flips_allowed`` places."""
     flips = [i for i, (g, r) in enumerate(zip(got, recorded, strict=True)) if bool(g) != bool(r)]
-    assert len(flips) <= FLIPS_ALLOWED, (what, flips, list(got), list(recorded))
+    assert len(flips) <= _flips_allowed(len(got)), (what, flips, list(got), list(recorded))
 
 
 def _assert_stages_as_recorded(fitness, name, stages):
@@ -527,8 +536,8 @@ def _assert_stages_as_recorded(fitness, name, stages):
     success its recorded time of the trunk on the box); the successes' utilities match the record.
 
     An open-loop jump is chaotic across CPUs' float paths (``FLIPS_ALLOWED``): so all outcomes but
-    one must match, and the median relative error of the utilities of the successes that replay
-    must be within 1%: a change to the physics or the scoring moves them all.
+    one (one more per 12) must match, and the median relative error of the utilities of the
+    successes that replay must be within 1%: a change to the physics or the scoring moves them all.
 
     Returns, by stage index, the recorded ends of the stages recorded as failed (``goal_distance``
     and ``final_position`` shaped as a batch of one, as in ``Metrics``), for the caller's checks of
@@ -1208,7 +1217,8 @@ def test_seed_3s_end_off_box_runs_are_as_recorded(laikago):
             best = _result_knots(f"{name}_knots.npz", f"curriculum_stage{s['index']}_best_knots")
             m = fitness.metrics(best[None], s["env"]["box_height"])
             assert bool(m.success[0]) is s["success"]
-            assert float(m.utility[0]) == pytest.approx(s["best_utility"], abs=1e-4)
+            # Within float32 rounding across CPUs' vector code (FLIPS_ALLOWED), grown over 4 s.
+            assert float(m.utility[0]) == pytest.approx(s["best_utility"], abs=1e-3)
             if s["success"]:
                 assert float(m.end_box_gap[0]) > 0.05  # clear of the penalty's margin too
 
