@@ -1878,3 +1878,39 @@ def test_population_64_gets_over_the_0375m_box_with_or_without_the_stage_start_r
         if retime:
             start = _result_knots(f"{name}_knots.npz", "curriculum_stage1_initial_knots")
             assert float(fitness.metrics(start[None], 0.375).final_position[0, 0]) < task.box_near_x
+
+
+def test_population_64_solves_the_0375m_box_from_the_035m_jump(laikago):
+    # A fourth search of the kind above (population 64, C MuJoCo at 20, 2-core CPU, no retime), seed
+    # 2, solved the 0.375 m box in 170 generations and 2 restarts: the robot vaults the box, its hind
+    # feet touch down on the top, and it stands beyond it at the goal (docs/RESULTS.md). The first
+    # jump over 0.35 m that holds in converged physics; its end speed is close to the settle test's.
+    task, fitness = _fast_preset_fitness(laikago)
+    name = "laikago_cpu_native20_64_noretime_from_warp_0.35m_seed2"
+    record = _result_json(f"{name}_metrics.json")
+    jsonschema.validate(record, report.METRICS_SCHEMA)
+    config = mc.CurriculumConfig.from_dict(_result_json(f"{name}_config.json")["config"])
+    assert (config.retime, config.population, config.seed) == (0, 64, 2)
+    assert config.fitness_options.native_iterations == 20
+    stages = record["curriculum"]["stages"]
+    assert [(s["env"]["box_height"], s["success"], s["generations"]) for s in stages] == [
+        (0.35, True, 0),
+        (0.375, True, 170),
+    ]
+    assert record["curriculum"]["solved"] and stages[1]["check"]["replay"]["success"]
+    fitness = mc.make_fitness(task, 20, "native", options=config.fitness_options)
+    start = _result_knots(f"{name}_knots.npz", "curriculum_stage1_initial_knots")
+    np.testing.assert_array_equal(
+        start,
+        _result_knots("laikago_h100_warp_4096_from_seed3_0.325m_knots.npz", "curriculum_stage1_best_knots"),
+    )
+    knots = _result_knots(f"{name}_knots.npz", "curriculum_stage1_best_knots")
+    m = fitness.metrics(knots[None], 0.375)
+    assert bool(m.success[0]) and float(m.body_contact_time[0]) == 0.0
+    assert float(m.utility[0]) == pytest.approx(stages[1]["best_utility"], abs=0.01)
+    assert float(m.final_position[0, 0]) > task.box_far_x + 0.5 and float(m.goal_distance[0]) < 0.15
+    assert float(m.max_height[0]) > 0.375 + 0.25  # the trunk passes well above the box
+    assert laikago.settle_speed - 0.03 < float(m.end_speed[0]) <= laikago.settle_speed
+    # The 0.35 m jump it started from crashes into this box and ends on it upside down.
+    crash = fitness.metrics(start[None], 0.375)
+    assert not bool(crash.success[0]) and float(crash.uprightness[0]) < 0.0
