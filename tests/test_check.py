@@ -1914,3 +1914,41 @@ def test_population_64_solves_the_0375m_box_from_the_035m_jump(laikago):
     # The 0.35 m jump it started from crashes into this box and ends on it upside down.
     crash = fitness.metrics(start[None], 0.375)
     assert not bool(crash.success[0]) and float(crash.uprightness[0]) < 0.0
+
+
+def test_population_64_from_the_0375m_jump_reaches_the_040m_goal_too_fast(laikago):
+    # From that 0.375 m jump, population 64 (C MuJoCo at 20, 2-core CPU, no retime, seed 4) did not
+    # solve the 0.40 m box in 300 generations and 3 restarts, but its best vaults the box and reaches
+    # the goal, upright and clear of the box: it fails on the end speed alone (docs/RESULTS.md).
+    task, _ = _fast_preset_fitness(laikago)
+    name = "laikago_cpu_native20_64_noretime_from_0.375m_seed4"
+    record = _result_json(f"{name}_metrics.json")
+    jsonschema.validate(record, report.METRICS_SCHEMA)
+    config = mc.CurriculumConfig.from_dict(_result_json(f"{name}_config.json")["config"])
+    assert (config.retime, config.population, config.seed, config.fitness_options.native_iterations) == (
+        0,
+        64,
+        4,
+        20,
+    )
+    start = _result_knots(f"{name}_knots.npz", "curriculum_stage0_initial_knots")
+    np.testing.assert_array_equal(
+        start,
+        _result_knots(
+            "laikago_cpu_native20_64_noretime_from_warp_0.35m_seed2_knots.npz", "curriculum_stage1_best_knots"
+        ),
+    )
+    stages = record["curriculum"]["stages"]
+    assert [(s["env"]["box_height"], s["success"], s["generations"]) for s in stages] == [
+        (0.375, True, 0),
+        (0.40, False, 300),
+    ]
+    fitness = mc.make_fitness(task, 20, "native", options=config.fitness_options)
+    m = fitness.metrics(_result_knots(f"{name}_knots.npz", "curriculum_stage1_best_knots")[None], 0.40)
+    assert not bool(m.success[0])
+    assert float(m.utility[0]) == pytest.approx(stages[1]["best_utility"], abs=0.01)
+    assert float(m.goal_distance[0]) < task.success_radius and float(m.final_position[0, 0]) > task.box_far_x
+    assert float(m.uprightness[0]) > 0.99 and float(m.body_contact_time[0]) == 0.0
+    assert float(m.end_box_gap[0]) > 0.2 and float(m.max_height[0]) > 0.40 + 0.25
+    assert float(m.end_speed[0]) > task.settle_speed  # the one test it fails
+    assert bool(task.is_success(m.final_qpos[0]))  # the end state alone passes
