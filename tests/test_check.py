@@ -1952,3 +1952,42 @@ def test_population_64_from_the_0375m_jump_reaches_the_040m_goal_too_fast(laikag
     assert float(m.end_box_gap[0]) > 0.2 and float(m.max_height[0]) > 0.40 + 0.25
     assert float(m.end_speed[0]) > task.settle_speed  # the one test it fails
     assert bool(task.is_success(m.final_qpos[0]))  # the end state alone passes
+
+
+def test_the_stage_start_retime_of_the_040m_near_miss_solves_the_040m_box(laikago):
+    # Started from that near miss with the fast preset's stage-start retime (population 64, C MuJoCo
+    # at 20, 2-core CPU, seed 5), the best of the retime's 160 shifts of its knots solves the 0.40 m
+    # box before the first generation: it stands at the goal, slow and clear of the box. So the chain
+    # of stage bests, each started from the one before, reaches 0.40 m in converged physics.
+    task, _ = _fast_preset_fitness(laikago)
+    name = "laikago_cpu_native20_64_retimed_from_0.40m_near_miss"
+    record = _result_json(f"{name}_metrics.json")
+    jsonschema.validate(record, report.METRICS_SCHEMA)
+    config = mc.CurriculumConfig.from_dict(_result_json(f"{name}_config.json")["config"])
+    assert (config.retime, config.population, config.fitness_options.native_iterations) == (5, 64, 20)
+    near_miss = "laikago_cpu_native20_64_noretime_from_0.375m_seed4"
+    # The stage's start is the near miss retimed: its knots from index 6 on moved, those before kept.
+    start = _result_knots(f"{near_miss}_knots.npz", "curriculum_stage1_best_knots")
+    retimed = _result_knots(f"{name}_knots.npz", "curriculum_stage0_initial_knots")
+    np.testing.assert_array_equal(retimed[:6], start[:6])
+    assert not np.allclose(retimed[6:], start[6:])
+    (stage,) = record["curriculum"]["stages"]
+    assert (stage["env"]["box_height"], stage["success"], stage["generations"]) == (0.40, True, 0)
+    assert record["curriculum"]["solved"] and stage["check"]["replay"]["success"]
+    retime = stage["retime"]
+    assert retime["candidates"] == 160 and retime["shift"] == {
+        "direction": "advance",
+        "index": 6,
+        "length": 3,
+    }
+    near = _result_json(f"{near_miss}_metrics.json")["curriculum"]["stages"][1]
+    assert retime["utility_before"] == pytest.approx(near["best_utility"], abs=1e-6)
+    fitness = mc.make_fitness(task, 20, "native", options=config.fitness_options)
+    best = _result_knots(f"{name}_knots.npz", "curriculum_stage0_best_knots")
+    np.testing.assert_array_equal(best, retimed)  # solved by its start, no generation run
+    m = fitness.metrics(best[None], 0.40)
+    assert bool(m.success[0]) and float(m.utility[0]) == pytest.approx(stage["best_utility"], abs=0.01)
+    assert float(m.goal_distance[0]) < 0.1 and float(m.end_speed[0]) < 0.5 * task.settle_speed
+    assert float(m.body_contact_time[0]) == 0.0 and float(m.end_box_gap[0]) > 0.05
+    assert float(m.max_height[0]) > 0.40 + 0.25  # over the box, not through it
+    assert not bool(fitness.metrics(start[None], 0.40).success[0])  # the unshifted knots fail
