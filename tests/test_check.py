@@ -1880,16 +1880,21 @@ def test_population_64_gets_over_the_0375m_box_with_or_without_the_stage_start_r
             assert float(fitness.metrics(start[None], 0.375).final_position[0, 0]) < task.box_near_x
 
 
+def _recorded_run(name):
+    """A recorded run's metrics (checked against the schema) and its config."""
+    record = _result_json(f"{name}_metrics.json")
+    jsonschema.validate(record, report.METRICS_SCHEMA)
+    return record, mc.CurriculumConfig.from_dict(_result_json(f"{name}_config.json")["config"])
+
+
 def test_population_64_solves_the_0375m_box_from_the_035m_jump(laikago):
     # A fourth search of the kind above (population 64, C MuJoCo at 20, 2-core CPU, no retime), seed
     # 2, solved the 0.375 m box in 170 generations and 2 restarts: the robot vaults the box, its hind
     # feet touch down on the top, and it stands beyond it at the goal (docs/RESULTS.md). The first
     # jump over 0.35 m that holds in converged physics; its end speed is close to the settle test's.
-    task, fitness = _fast_preset_fitness(laikago)
+    task, _ = _fast_preset_fitness(laikago)
     name = "laikago_cpu_native20_64_noretime_from_warp_0.35m_seed2"
-    record = _result_json(f"{name}_metrics.json")
-    jsonschema.validate(record, report.METRICS_SCHEMA)
-    config = mc.CurriculumConfig.from_dict(_result_json(f"{name}_config.json")["config"])
+    record, config = _recorded_run(name)
     assert (config.retime, config.population, config.seed) == (0, 64, 2)
     assert config.fitness_options.native_iterations == 20
     stages = record["curriculum"]["stages"]
@@ -1922,9 +1927,7 @@ def test_population_64_from_the_0375m_jump_reaches_the_040m_goal_too_fast(laikag
     # the goal, upright and clear of the box: it fails on the end speed alone (docs/RESULTS.md).
     task, _ = _fast_preset_fitness(laikago)
     name = "laikago_cpu_native20_64_noretime_from_0.375m_seed4"
-    record = _result_json(f"{name}_metrics.json")
-    jsonschema.validate(record, report.METRICS_SCHEMA)
-    config = mc.CurriculumConfig.from_dict(_result_json(f"{name}_config.json")["config"])
+    record, config = _recorded_run(name)
     assert (config.retime, config.population, config.seed, config.fitness_options.native_iterations) == (
         0,
         64,
@@ -1961,9 +1964,7 @@ def test_the_stage_start_retime_of_the_040m_near_miss_solves_the_040m_box(laikag
     # of stage bests, each started from the one before, reaches 0.40 m in converged physics.
     task, _ = _fast_preset_fitness(laikago)
     name = "laikago_cpu_native20_64_retimed_from_0.40m_near_miss"
-    record = _result_json(f"{name}_metrics.json")
-    jsonschema.validate(record, report.METRICS_SCHEMA)
-    config = mc.CurriculumConfig.from_dict(_result_json(f"{name}_config.json")["config"])
+    record, config = _recorded_run(name)
     assert (config.retime, config.population, config.fitness_options.native_iterations) == (5, 64, 20)
     near_miss = "laikago_cpu_native20_64_noretime_from_0.375m_seed4"
     # The stage's start is the near miss retimed: its knots from index 6 on moved, those before kept.
